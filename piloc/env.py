@@ -1,0 +1,218 @@
+"""The batched torch environment: ``reset(seed)`` and ``step(actions)`` over ``B`` worlds.
+
+Shapes, with ``B`` environments, ``U`` agents, ``N`` the map side and ``l``
+the pheromone window side:
+
+* observation ``dict``:
+    - ``grid`` uint8 [B, U, 3, N, N]: per agent, channel 0 the obstacle map
+      ``M_o`` (0 free, 127 unknown, 255 obstacle), channel 1 the exploration
+      map ``M_e`` (255 unexplored, else ``round(250 * mark / mark_max)``),
+      channel 2 the position history (255 now, 170 one step ago, 85 two).
+    - ``pheromone`` float32 [B, U, l, l]: the pheromone window ``O_ph``.
+    - ``state`` uint8 [B, 4, N, N]: the global state for a centralised
+      critic: union of all agents' ``M_o`` and ``M_e`` (same codes), agent
+      cells (255), and the pheromone field as ``round(255 * P / P_max)``.
+* actions: integer [B, U] in 0..3 (left, up, right, down).
+* reward: float32 [B, U]; terminated, truncated: bool [B].
+
+The observation tensors are the simulator's own buffers, rewritten in place
+by the next step: clone what you keep.
+
+**Auto-reset** (``autoreset=True``, the default): an environment that
+terminates or truncates is reset inside the same ``step``; the returned
+observation is the first of its new episode, and ``info["final"]`` holds
+the last observation of the finished episode (only for those environments).
+With ``autoreset=False`` finished environments freeze: they stop changing,
+their rewards are 0 and they stay ``terminated``/``truncated`` until ``reset``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+
+from piloc.sim import hashing
+from piloc.sim.config import WorldConfig
+from piloc.sim.simulator import Simulator
+
+LinksFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+OBSERVATION_KEYS = ("grid", "pheromone", "state")
+
+
+def range_links(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
+    """uint8 [B, U, U]: 1 where agents i != j are within ``comm_range`` cells.
+
+    Args:
+        positions: int32 [B, U, 2] agent cells.
+    """
+    delta = positions[:, :, None, :] - positions[:, None, :, :]
+    distance_sq = (delta.to(torch.float64) ** 2).sum(-1)
+    linked = distance_sq <= comm_range * comm_range
+    eye = torch.eye(positions.shape[1], dtype=torch.bool, device=positions.device)
+    return (linked & ~eye).to(torch.uint8)
+
+
+def spec_reward(quantities: dict[str, torch.Tensor]) -> torch.Tensor:
+    """float32 [B, U]: SPEC's r_e + r_re + r_co + r_ph with the paper's weights."""
+    revealed = quantities["newly_revealed"].to(torch.float32)
+    found = quantities["found_by_agent"] > 0
+    explore = 0.5 * revealed
+    reexplore = torch.where(found, torch.full_like(revealed, 0.1), 0.01 * quantities["reexplore_sum"] - 1.0)
+    collision = -3.0 * quantities["collided"].to(torch.float32)
+    before, now = quantities["pheromone_sum_before"], quantities["pheromone_sum"]
+    relative = torch.where(before > 0, (before - now) / torch.where(before > 0, before, 1.0), 0.0)
+    pheromone = 0.1 * relative + 0.1 * (before - now)
+    return explore + reexplore + collision + pheromone
+
+
+def seeds_for(seed, batch_size: int) -> torch.Tensor:
+    """int32 [B] per-environment seeds (uint32 bits) from an int or a sequence of B ints."""
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        values = [hashing.env_seed(int(seed), b) for b in range(batch_size)]
+    else:
+        values = [int(s) for s in (seed.tolist() if hasattr(seed, "tolist") else seed)]
+        if len(values) != batch_size:
+            raise ValueError(f"seed must be an int or {batch_size} per-environment ints, got {len(values)}")
+    return torch.tensor([hashing.to_int32(v) for v in values], dtype=torch.int32)
+
+
+class PilocEnv:
+    """``B`` PILOC environments behind a batched torch API.
+
+    Args:
+        config: world settings (``WorldConfig``).
+        maps: bool-like [M, N, N] pool of maps, or a ``MapSet``.
+        batch_size: ``B``.
+        autoreset: reset finished environments inside ``step`` (see module doc).
+        links_fn: ``(positions int32 [B,U,2], step_count int32 [B]) -> uint8 [B,U,U]``,
+            which agents exchange maps each step; default: range links within ``comm_range``.
+        reward_fn: ``quantities -> float32 [B, U]``; default: SPEC's reward.
+        backend, threads: Taichi backend and CPU threads.
+    """
+
+    def __init__(self, config: WorldConfig | None = None, maps=None, batch_size: int = 1, *,
+                 autoreset: bool = True, links_fn: LinksFn | None = None,
+                 reward_fn: Callable | None = None, backend: str = "cpu", threads: int | None = None):
+        self.config = (config or WorldConfig()).validate()
+        names = None
+        if maps is None:
+            from piloc.maps import load_dungeon
+
+            maps = load_dungeon("train", self.config.map_size)
+        if hasattr(maps, "grids"):
+            maps, names = maps.grids, maps.names
+        self.sim = Simulator(self.config, maps, batch_size, backend=backend, threads=threads, map_names=names)
+        self.batch_size, self.n_agents = self.sim.batch_size, self.config.n_agents
+        self.device = self.sim.device
+        self.autoreset = autoreset
+        self.links_fn = links_fn or (lambda positions, _: range_links(positions, self.config.comm_range))
+        self.reward_fn = reward_fn or spec_reward
+        B = self.batch_size
+        self._all = torch.ones(B, dtype=torch.uint8, device=self.device)
+        self.active = self._all.clone()
+        self.episode_return = torch.zeros(B, self.n_agents, dtype=torch.float32, device=self.device)
+        self.observation = {"grid": self.sim.grid, "pheromone": self.sim.window, "state": self.sim.state}
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed=0, map_ids=None) -> dict[str, torch.Tensor]:
+        """Start a new episode in every environment.
+
+        Args:
+            seed: an int (environment b gets ``hashing.env_seed(seed, b)``) or
+                B per-environment seeds; an environment's trajectory depends
+                only on its own seed, not on its batch position.
+            map_ids: optional B indices into the map pool for this episode;
+                later episodes draw their maps from the seed.
+        Returns:
+            the observation dict (live buffers).
+        """
+        B = self.batch_size
+        self.sim.set_seeds(seeds_for(seed, B).to(self.device), self._all)
+        override = None
+        if map_ids is not None:
+            override = torch.as_tensor(np.asarray(map_ids), dtype=torch.int32)
+            if override.shape != (B,):
+                raise ValueError(f"map_ids must have shape ({B},), got {tuple(override.shape)}")
+            if bool(((override < 0) | (override >= self.sim.n_maps)).any()):
+                raise ValueError(f"map_ids must lie in 0..{self.sim.n_maps - 1}")
+            override = override.to(self.device)
+        self._reset_masked(self._all, override)
+        self.active.fill_(1)
+        self.episode_return.zero_()
+        self._needs_reset = False
+        return self.observation
+
+    def step(self, actions: torch.Tensor):
+        """Advance every environment one step.
+
+        Args:
+            actions: integer tensor [B, U] with values 0..3.
+        Returns:
+            ``(observation, reward float32 [B, U], terminated bool [B],
+            truncated bool [B], info)``. ``info`` has ``targets_found``
+            int32 [B] and, when an episode ended, ``final``: a dict with
+            ``env_ids`` int64 [D], ``observation`` (each tensor [D, ...]),
+            ``episode_return`` float32 [D, U], ``episode_length`` int32 [D],
+            ``targets_found`` int32 [D].
+        """
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        actions = self._check_actions(actions)
+        sim = self.sim
+        mask = self.active
+        sim.move_and_sense(actions, mask)
+        sim.exchange_and_observe(self._links(), mask)
+        reward = self.reward_fn(sim.quantities()) * mask.to(torch.float32)[:, None]
+        self.episode_return += reward
+        found = sim.targets_found
+        terminated = found == self.config.n_targets
+        truncated = (sim.step_count >= self.config.max_steps) & ~terminated
+        info = {"targets_found": found}
+        done = (terminated | truncated) & (mask != 0)
+        if bool(done.any()):
+            ids = done.nonzero().squeeze(1)
+            info["final"] = {
+                "env_ids": ids,
+                "observation": {key: value[ids].clone() for key, value in self.observation.items()},
+                "episode_return": self.episode_return[ids].clone(),
+                "episode_length": sim.step_count[ids].clone(),
+                "targets_found": found[ids].clone(),
+            }
+            if self.autoreset:
+                done_mask = done.to(torch.uint8)
+                sim.next_episode(done_mask)
+                self._reset_masked(done_mask, None)
+                self.episode_return[ids] = 0
+            else:
+                self.active[ids] = 0
+        return self.observation, reward, terminated, truncated, info
+
+    # -------------------------------------------------------------- helpers
+    def _links(self) -> torch.Tensor:
+        links = self.links_fn(self.sim.positions, self.sim.step_count)
+        expected = (self.batch_size, self.n_agents, self.n_agents)
+        if tuple(links.shape) != expected or links.dtype != torch.uint8:
+            raise ValueError(
+                f"links must be uint8 of shape {expected}, got {links.dtype} {tuple(links.shape)}"
+            )
+        return links.contiguous()
+
+    def _reset_masked(self, mask: torch.Tensor, override) -> None:
+        self.sim.reset(mask, override)
+        self.sim.exchange_and_observe(self._links(), mask, evaporate=False)
+
+    def _check_actions(self, actions) -> torch.Tensor:
+        expected = (self.batch_size, self.n_agents)
+        if not isinstance(actions, torch.Tensor):
+            actions = torch.as_tensor(np.asarray(actions))
+        if actions.dtype.is_floating_point or actions.dtype.is_complex or actions.dtype == torch.bool:
+            raise ValueError(f"actions must be an integer tensor of shape {expected}, got dtype {actions.dtype}")
+        if tuple(actions.shape) != expected:
+            raise ValueError(f"actions must have shape {expected} (envs, agents), got {tuple(actions.shape)}")
+        if bool(((actions < 0) | (actions > 3)).any()):
+            bad = actions[(actions < 0) | (actions > 3)][0].item()
+            raise ValueError(f"actions must be in 0..3 (left, up, right, down), got {bad}")
+        return actions.to(device=self.device, dtype=torch.int32).contiguous()

@@ -1,0 +1,62 @@
+"""Starting Taichi once per process, on the backend a config names."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+
+import taichi as ti  # noqa: E402
+import torch  # noqa: E402
+
+BACKENDS = ("cpu", "cuda", "vulkan")
+
+_started: dict | None = None
+
+
+def start_taichi(backend: str = "cpu", threads: int | None = None) -> str:
+    """Initialise Taichi for this process and return the torch device for state.
+
+    Args:
+        backend: "cpu" (default), "cuda" or "vulkan".
+        threads: CPU worker threads (default: all cores); results do not depend on it.
+
+    Taichi can be initialised once per process; asking again with other
+    settings is an error rather than a silent reset that would invalidate
+    every compiled kernel.
+    """
+    global _started
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
+    if threads is not None and (not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"threads={threads!r} must be a positive integer or None")
+    wanted = {"backend": backend, "threads": threads}
+    if _started is not None:
+        if backend != _started["backend"] or (threads is not None and threads != _started["threads"]):
+            raise ValueError(
+                f"Taichi already runs with {_started}; this process cannot switch to {wanted}"
+            )
+        return _device_for(backend)
+    arch = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[backend]
+    options = dict(
+        arch=arch,
+        # Exact IEEE float32, so kernels agree with the numpy reference bit for bit.
+        fast_math=False,
+        default_fp=ti.f32,
+        default_ip=ti.i32,
+        offline_cache=True,
+        log_level=ti.WARN,
+    )
+    if threads is not None:
+        options["cpu_max_num_threads"] = threads
+    ti.init(**options)
+    if backend != "cpu" and ti.lang.impl.current_cfg().arch == ti.cpu:
+        raise ValueError(f"backend={backend!r} was asked for but Taichi fell back to the CPU on this machine")
+    _started = wanted
+    return _device_for(backend)
+
+
+def _device_for(backend: str) -> str:
+    # Taichi's CUDA backend shares memory with torch's CUDA tensors; Vulkan
+    # copies host tensors in and out at each launch.
+    return "cuda" if backend == "cuda" and torch.cuda.is_available() else "cpu"

@@ -1,0 +1,62 @@
+"""Counter-based random numbers shared by the kernels and the numpy reference.
+
+Every random choice in the world is ``hash(env_seed, episode, step, stream)``
+reduced modulo the number of choices. Nothing depends on thread count, batch
+position or call order, which is what makes trajectories bit-for-bit
+reproducible. The mixer is Chris Wellons' "lowbias32" integer finaliser,
+chained over the four 32-bit keys.
+
+A ``stream`` packs what the number is for and which entity draws it:
+``purpose << 16 | entity``.
+"""
+
+from __future__ import annotations
+
+MASK32 = 0xFFFFFFFF
+GOLDEN32 = 0x9E3779B9
+
+# Purposes of random draws (the high half of a stream).
+PURPOSE_ENV_SEED = 1
+PURPOSE_MAP = 2
+PURPOSE_PLACE = 3
+PURPOSE_TARGET_WALK = 4
+PURPOSE_LINK_DROP = 5  # used by lossy communication plugins
+
+
+def stream(purpose: int, entity: int = 0) -> int:
+    """Pack a purpose and an entity index (< 65536) into one 32-bit key."""
+    return ((purpose & 0xFFFF) << 16) | (entity & 0xFFFF)
+
+
+def mix32(x: int) -> int:
+    """One round of the lowbias32 finaliser on a Python int, as uint32."""
+    x &= MASK32
+    x ^= x >> 16
+    x = (x * 0x7FEB352D) & MASK32
+    x ^= x >> 15
+    x = (x * 0x846CA68B) & MASK32
+    x ^= x >> 16
+    return x
+
+
+def hash4(a: int, b: int, c: int, d: int) -> int:
+    """Hash four 32-bit keys into one uniformly distributed uint32."""
+    h = mix32((a + GOLDEN32) & MASK32)
+    h = mix32(h ^ (b & MASK32))
+    h = mix32(h ^ (c & MASK32))
+    return mix32(h ^ (d & MASK32))
+
+
+def env_seed(seed: int, env_index: int) -> int:
+    """The per-environment seed that ``reset(seed=int)`` gives environment ``env_index``.
+
+    Passing explicit per-environment seeds instead makes an environment's
+    trajectory independent of where it sits in the batch.
+    """
+    return hash4(seed & MASK32, (seed >> 32) & MASK32, env_index, stream(PURPOSE_ENV_SEED))
+
+
+def to_int32(x: int) -> int:
+    """Reinterpret a uint32 as the int32 with the same bits (torch has no uint32 math)."""
+    x &= MASK32
+    return x - (1 << 32) if x >= (1 << 31) else x

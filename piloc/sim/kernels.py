@@ -1,0 +1,442 @@
+"""Taichi kernels of one PILOC step, over state held in torch tensors.
+
+``piloc.sim.reference`` defines what every phase computes; read it first.
+Here the same phases are arranged for speed:
+
+* State arrives as typed ``ti.types.ndarray`` arguments, zero-copy views of
+  the simulator's torch tensors. The large per-cell arrays come flattened
+  to 1-D and are indexed by hand: row bases are computed once per row and
+  the inner loop walks contiguous memory (multi-dimensional ndarray indexing
+  costs several times more per element on the CPU).
+* The outermost loop of each kernel is the parallel one (environments, or
+  environments x rows); inner loops are plain.
+* Shapes and settings are compile-time constants: :func:`build_kernels` is
+  called once per world shape, so loops over agents unroll and every
+  constant folds. Small constant tables (line of sight, mark codes) live in
+  Taichi fields rather than arguments, since each argument costs launch time.
+* Two kernels per step: ``advance`` (moves, target walk, pheromone deposit,
+  sensing) and ``merge_observe`` (map exchange, evaporation, time marks).
+  Evaporation waits for the pass ``merge_observe`` makes anyway; sensing
+  reads the not yet evaporated field times ``1 - lambda``, which is the same
+  float32 product the reference computes.
+* Observations are updated, not rebuilt. Only a map's *seeable* cells (free
+  cells and obstacles with a free 8-neighbour; nothing else can ever be in
+  view) can change, so the one pass per step walks each map's list of
+  seeable cells, a third of the grid on the dungeon maps. Occupancy codes
+  are written where sensing or a merge changes a cell, trail and agent
+  cells where agents move; only time marks and pheromone, which change
+  everywhere, need the pass. ``reset`` writes the blank observation once.
+
+Packed layouts:
+
+* ``env_info`` int32 [B, 5]: map id, env seed (uint32 bits), episode, t,
+  targets found this step.
+* ``agent_ints`` int32 [B, U, 5]: row, col, collided, newly revealed, targets found.
+* ``agent_floats`` float32 [B, U, 3]: re-exploration sum, pheromone window
+  sum now, one step earlier.
+* ``targets`` int32 [B, G, 3]: row, col, found (0 no, 1 yes; 2 only while
+  sensing: found this step by an earlier agent, which still counts for later ones).
+* ``free_cells`` int32 [M, 1 + F]: count of free cells, then their flat indices.
+* ``seeable_cells`` int32 [M, 1 + S]: the same for the seeable cells.
+* ``grid`` uint8 [B, U, 3, N, N] and ``state`` uint8 [B, 4, N, N], flat.
+"""
+
+import types
+
+import numpy as np
+import taichi as ti
+
+from piloc.sim import hashing
+
+# Column indices of the packed layouts.
+ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW = range(5)
+AGENT_ROW, AGENT_COL, AGENT_COLLIDED, AGENT_REVEALED, AGENT_FOUND = range(5)
+AGENT_REEXPLORE, AGENT_PHEROMONE, AGENT_PHEROMONE_BEFORE = range(3)
+TARGET_ROW, TARGET_COL, TARGET_FOUND = range(3)
+
+# Action deltas in the paper's order: left, up, right, down.
+MOVE_ROWS = (0, -1, 0, 1)
+MOVE_COLS = (-1, 0, 1, 0)
+
+# Observation byte codes (the reference's OCCUPANCY_CODE, HISTORY_CODES).
+CODE_FREE, CODE_UNKNOWN, CODE_OBSTACLE = 0, 127, 255
+TRAIL_CODES = (255, 170, 85)
+
+ints1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+ints2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+ints3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+ints4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
+bytes1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
+bytes3 = ti.types.ndarray(dtype=ti.u8, ndim=3)
+floats1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
+floats3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
+floats4 = ti.types.ndarray(dtype=ti.f32, ndim=4)
+
+
+@ti.func
+def mix32(x: ti.u32) -> ti.u32:
+    x ^= x >> 16
+    x *= ti.u32(0x7FEB352D)
+    x ^= x >> 15
+    x *= ti.u32(0x846CA68B)
+    x ^= x >> 16
+    return x
+
+
+@ti.func
+def hash4(a: ti.u32, b: ti.u32, c: ti.u32, d: ti.u32) -> ti.u32:
+    """Same as ``piloc.sim.hashing.hash4``."""
+    h = mix32(a + ti.u32(hashing.GOLDEN32))
+    h = mix32(h ^ b)
+    h = mix32(h ^ c)
+    return mix32(h ^ d)
+
+
+@ti.func
+def occupancy_code(known: ti.i32) -> ti.u8:
+    code = ti.u8(CODE_UNKNOWN)
+    if known == 1:
+        code = ti.u8(CODE_FREE)
+    elif known == 2:
+        code = ti.u8(CODE_OBSTACLE)
+    return code
+
+
+def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes: np.ndarray) -> types.SimpleNamespace:
+    """Compile-time specialised kernels for one world shape.
+
+    Args:
+        config: the validated ``WorldConfig``.
+        sight: int32 [K, 3 + 2L] line-of-sight table (ray length, dy, dx, ray cells).
+        sight_index: int32 [2R+1, 2R+1] offset -> row of ``sight``, -1 out of range.
+        mark_codes: uint8 [A+1] byte code of a cell last seen ``age`` steps
+            ago, for ``age`` up to the age A at which the mark saturates.
+    Returns:
+        a namespace with the kernels ``reset``, ``advance`` and ``merge_observe``.
+    """
+    U, G, H, N = config.n_agents, config.n_targets, config.history_length, config.map_size
+    NN = N * N
+    SIDE = config.window
+    HALF = SIDE // 2
+    REACH = sight_index.shape[0] // 2
+    OLDEST_AGE = len(mark_codes) - 1
+    CHUNK = 128  # seeable cells per parallel task in merge_observe
+    f32 = np.float32
+    EVAPORATION = float(f32(1.0 - config.pheromone_decay))
+    PHEROMONE_MAX = float(f32(config.pheromone_max))
+    RATE = float(f32(config.time_mark_rate))
+    MARK_MAX = float(f32(config.time_mark_max))
+    PLACE = hashing.PURPOSE_PLACE << 16
+    WALK = hashing.PURPOSE_TARGET_WALK << 16
+    MAP = hashing.PURPOSE_MAP << 16
+
+    sight_field = ti.field(ti.i32, shape=sight.shape)
+    sight_field.from_numpy(sight)
+    index_field = ti.field(ti.i32, shape=sight_index.shape)
+    index_field.from_numpy(sight_index)
+    mark_field = ti.field(ti.u8, shape=mark_codes.shape)
+    mark_field.from_numpy(mark_codes)
+
+    @ti.func
+    def is_free(pool: ti.template(), m, row, col) -> ti.i32:
+        free = 0
+        if 0 <= row < N and 0 <= col < N:
+            free = ti.i32(pool[(m * N + row) * N + col])
+        return free
+
+    @ti.func
+    def visible(pool: ti.template(), m, row, col, k) -> ti.i32:
+        """Is view offset ``k`` of (row, col) on the grid, with a clear line of sight?"""
+        seen = 0
+        r, c = row + sight_field[k, 1], col + sight_field[k, 2]
+        if 0 <= r < N and 0 <= c < N:
+            seen = 1
+            for s in range(sight_field[k, 0]):
+                if is_free(pool, m, row + sight_field[k, 3 + 2 * s], col + sight_field[k, 4 + 2 * s]) == 0:
+                    seen = 0
+                    break
+        return seen
+
+    @ti.func
+    def mark_code(seen, t) -> ti.u8:
+        code = ti.u8(255)
+        if seen >= 0:
+            code = mark_field[ti.min(t - seen, OLDEST_AGE)]
+        return code
+
+    @ti.kernel
+    def reset(mask: bytes1, map_override: ints1, pool: bytes1, free_cells: ints2, env_info: ints2,
+              agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
+              known: bytes1, last_seen: ints1, pheromone: floats1, grid: bytes1, state: bytes1):
+        n_maps = pool.shape[0] // NN
+        for b in range(mask.shape[0]):
+            if mask[b] != 0:
+                seed = ti.cast(env_info[b, ENV_SEED], ti.u32)
+                episode = ti.cast(env_info[b, ENV_EPISODE], ti.u32)
+                m = map_override[b]
+                if m < 0:
+                    m = ti.i32(hash4(seed, episode, ti.u32(0), ti.u32(MAP)) % ti.u32(n_maps))
+                env_info[b, ENV_MAP] = m
+                env_info[b, ENV_T] = 0
+                env_info[b, ENV_FOUND_NOW] = 0
+                count = free_cells[m, 0]
+                # Agents then targets on distinct free cells: a hashed pick,
+                # moved on to the next untaken free cell while taken.
+                for entity in range(U + G):
+                    pick = ti.i32(hash4(seed, episode, ti.u32(0), ti.u32(PLACE) | ti.u32(entity)) % ti.u32(count))
+                    cell = free_cells[m, 1 + pick]
+                    taken = 1
+                    while taken:
+                        taken = 0
+                        for other in range(entity):
+                            other_cell = 0
+                            if other < U:
+                                other_cell = agent_ints[b, other, AGENT_ROW] * N + agent_ints[b, other, AGENT_COL]
+                            else:
+                                other_cell = targets[b, other - U, TARGET_ROW] * N + targets[b, other - U, TARGET_COL]
+                            if other_cell == cell:
+                                taken = 1
+                        if taken:
+                            pick = (pick + 1) % count
+                            cell = free_cells[m, 1 + pick]
+                    if entity < U:
+                        agent_ints[b, entity, AGENT_ROW] = cell // N
+                        agent_ints[b, entity, AGENT_COL] = cell % N
+                    else:
+                        targets[b, entity - U, TARGET_ROW] = cell // N
+                        targets[b, entity - U, TARGET_COL] = cell % N
+                        targets[b, entity - U, TARGET_FOUND] = 0
+                for i in range(U):
+                    for j in range(2, 5):
+                        agent_ints[b, i, j] = 0
+                    for j in range(3):
+                        agent_floats[b, i, j] = 0.0
+                    for h in range(H):
+                        history[b, i, h, 0] = agent_ints[b, i, AGENT_ROW]
+                        history[b, i, h, 1] = agent_ints[b, i, AGENT_COL]
+                    base = (b * U + i) * NN
+                    grid_base = (b * U + i) * 3 * NN
+                    for cell in range(NN):
+                        known[base + cell] = ti.u8(0)
+                        last_seen[base + cell] = -1
+                        grid[grid_base + cell] = ti.u8(CODE_UNKNOWN)
+                        grid[grid_base + NN + cell] = ti.u8(255)
+                        grid[grid_base + 2 * NN + cell] = ti.u8(0)
+                    grid[grid_base + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
+                for cell in range(NN):
+                    pheromone[b * NN + cell] = 0.0
+                    state[b * 4 * NN + cell] = ti.u8(CODE_UNKNOWN)
+                    state[b * 4 * NN + NN + cell] = ti.u8(255)
+                    state[b * 4 * NN + 2 * NN + cell] = ti.u8(0)
+                    state[b * 4 * NN + 3 * NN + cell] = ti.u8(0)
+                for i in range(U):
+                    state[b * 4 * NN + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
+
+    @ti.func
+    def move_env(b, actions: ti.template(), pool: ti.template(), env_info: ti.template(), agent_ints: ti.template(), history: ti.template(), targets: ti.template(),
+                 pheromone: ti.template(), grid: ti.template(), state: ti.template()):
+        m = env_info[b, ENV_MAP]
+        seed = ti.cast(env_info[b, ENV_SEED], ti.u32)
+        episode = ti.cast(env_info[b, ENV_EPISODE], ti.u32)
+        t_next = env_info[b, ENV_T] + 1
+        # Clear every old trail and agent cell before writing any new one: agents may share cells.
+        for i in ti.static(range(U)):
+            for age in ti.static(range(3)):
+                trail = (b * U + i) * 3 * NN + 2 * NN + history[b, i, age, 0] * N + history[b, i, age, 1]
+                grid[trail] = ti.u8(0)
+            state[b * 4 * NN + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(0)
+        for i in ti.static(range(U)):
+            a = actions[b, i]
+            # (Taichi comparisons yield -1 for true, so no arithmetic on them.)
+            dy, dx = 0, 0
+            if a == 0:
+                dx = -1
+            elif a == 1:
+                dy = -1
+            elif a == 2:
+                dx = 1
+            else:
+                dy = 1
+            row = agent_ints[b, i, AGENT_ROW] + dy
+            col = agent_ints[b, i, AGENT_COL] + dx
+            if is_free(pool, m, row, col):
+                agent_ints[b, i, AGENT_ROW] = row
+                agent_ints[b, i, AGENT_COL] = col
+                agent_ints[b, i, AGENT_COLLIDED] = 0
+            else:
+                agent_ints[b, i, AGENT_COLLIDED] = 1
+        for g in range(G):
+            if targets[b, g, TARGET_FOUND] == 0:
+                row, col = targets[b, g, TARGET_ROW], targets[b, g, TARGET_COL]
+                options = 0
+                for d in ti.static(range(4)):
+                    options += is_free(pool, m, row + MOVE_ROWS[d], col + MOVE_COLS[d])
+                if options > 0:
+                    draw = hash4(seed, episode, ti.u32(t_next), ti.u32(WALK) | ti.u32(g))
+                    choice = ti.i32(draw % ti.u32(options))
+                    for d in ti.static(range(4)):
+                        if is_free(pool, m, row + MOVE_ROWS[d], col + MOVE_COLS[d]):
+                            if choice == 0:
+                                targets[b, g, TARGET_ROW] = row + MOVE_ROWS[d]
+                                targets[b, g, TARGET_COL] = col + MOVE_COLS[d]
+                            choice -= 1
+        for i in ti.static(range(U)):
+            for s in ti.static(range(H - 1)):
+                history[b, i, H - 1 - s, 0] = history[b, i, H - 2 - s, 0]
+                history[b, i, H - 1 - s, 1] = history[b, i, H - 2 - s, 1]
+            history[b, i, 0, 0] = agent_ints[b, i, AGENT_ROW]
+            history[b, i, 0, 1] = agent_ints[b, i, AGENT_COL]
+        for i in ti.static(range(U)):
+            # Oldest first, so the newest code wins where positions coincide.
+            for age in ti.static((2, 1, 0)):
+                trail = (b * U + i) * 3 * NN + 2 * NN + history[b, i, age, 0] * N + history[b, i, age, 1]
+                grid[trail] = ti.u8(TRAIL_CODES[age])
+            state[b * 4 * NN + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
+        env_info[b, ENV_T] = t_next
+        # Deposit and clip; evaporation happens in merge_observe (module doc).
+        for i in ti.static(range(U)):
+            row, col = agent_ints[b, i, AGENT_ROW], agent_ints[b, i, AGENT_COL]
+            first, count = 1, 0
+            for j in ti.static(range(U)):
+                if agent_ints[b, j, AGENT_ROW] == row and agent_ints[b, j, AGENT_COL] == col:
+                    count += 1
+                    if ti.static(j < i):
+                        first = 0
+            if first:
+                cell = b * NN + row * N + col
+                pheromone[cell] = ti.min(pheromone[cell] + ti.f32(count), ti.f32(PHEROMONE_MAX))
+
+    @ti.func
+    def sense_env(b, find_targets, pool: ti.template(), env_info: ti.template(), agent_ints: ti.template(), agent_floats: ti.template(),
+                  targets: ti.template(), known: ti.template(), last_seen: ti.template(), pheromone: ti.template(), window: ti.template(),
+                  grid: ti.template(), state: ti.template()):
+        m = env_info[b, ENV_MAP]
+        t = env_info[b, ENV_T]
+        for i in ti.static(range(U)):
+            row, col = agent_ints[b, i, AGENT_ROW], agent_ints[b, i, AGENT_COL]
+            base = (b * U + i) * NN
+            grid_base = (b * U + i) * 3 * NN
+            revealed = 0
+            reexplore = ti.f32(0.0)
+            for k in range(sight_field.shape[0]):
+                if visible(pool, m, row, col, k):
+                    cell = (row + sight_field[k, 1]) * N + col + sight_field[k, 2]
+                    if pool[m * NN + cell] != 0:
+                        if known[base + cell] == 0:
+                            revealed += 1
+                        seen = last_seen[base + cell]
+                        mark = ti.f32(MARK_MAX)
+                        if seen >= 0:
+                            mark = ti.min(ti.f32(MARK_MAX), ti.f32(RATE) * ti.f32(t - seen))
+                        reexplore += ti.f32(1.0) + mark / ti.f32(MARK_MAX)
+                        known[base + cell] = ti.u8(1)
+                        grid[grid_base + cell] = ti.u8(CODE_FREE)
+                        state[b * 4 * NN + cell] = ti.u8(CODE_FREE)
+                    else:
+                        known[base + cell] = ti.u8(2)
+                        grid[grid_base + cell] = ti.u8(CODE_OBSTACLE)
+                        state[b * 4 * NN + cell] = ti.u8(CODE_OBSTACLE)
+                    last_seen[base + cell] = t
+            agent_ints[b, i, AGENT_REVEALED] = revealed
+            agent_floats[b, i, AGENT_REEXPLORE] = reexplore
+            found = 0
+            if find_targets:
+                for g in range(G):
+                    if targets[b, g, TARGET_FOUND] != 1:
+                        dy = targets[b, g, TARGET_ROW] - row
+                        dx = targets[b, g, TARGET_COL] - col
+                        if -REACH <= dy <= REACH and -REACH <= dx <= REACH:
+                            k = index_field[dy + REACH, dx + REACH]
+                            if k >= 0 and visible(pool, m, row, col, k):
+                                found += 1
+                                targets[b, g, TARGET_FOUND] = 2
+            agent_ints[b, i, AGENT_FOUND] = found
+            total = ti.f32(0.0)
+            for wy in range(SIDE):
+                for wx in range(SIDE):
+                    y, x = row + wy - HALF, col + wx - HALF
+                    value = ti.f32(0.0)
+                    if 0 <= y < N and 0 <= x < N:
+                        value = pheromone[b * NN + y * N + x] * ti.f32(EVAPORATION)
+                    window[b, i, wy, wx] = value
+                    total += value
+            agent_floats[b, i, AGENT_PHEROMONE_BEFORE] = agent_floats[b, i, AGENT_PHEROMONE]
+            agent_floats[b, i, AGENT_PHEROMONE] = total
+        found_now = 0
+        if find_targets:
+            for g in range(G):
+                if targets[b, g, TARGET_FOUND] == 2:
+                    targets[b, g, TARGET_FOUND] = 1
+                    found_now += 1
+        env_info[b, ENV_FOUND_NOW] = found_now
+
+    @ti.kernel
+    def advance(actions: ints2, mask: bytes1, stepping: ti.i32, pool: bytes1, env_info: ints2,
+                agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
+                known: bytes1, last_seen: ints1, pheromone: floats1, window: floats4,
+                grid: bytes1, state: bytes1):
+        """Phases 1-3 of a step (``stepping=1``), or only sensing after a reset (``stepping=0``)."""
+        for b in range(mask.shape[0]):
+            if mask[b] != 0:
+                if stepping:
+                    move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone, grid, state)
+                sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
+                          last_seen, pheromone, window, grid, state)
+
+    @ti.kernel
+    def merge_observe(mask: bytes1, links: bytes3, evaporate: ti.i32, env_info: ints2, seeable_cells: ints2,
+                      known: bytes1, last_seen: ints1, pheromone: floats1, grid: bytes1, state: bytes1):
+        """Phases 4-5 over each map's seeable cells: map exchange, evaporation, time marks."""
+        for b, chunk in ti.ndrange(mask.shape[0], (seeable_cells.shape[1] + CHUNK - 1) // CHUNK):
+            if mask[b] != 0:
+                t = env_info[b, ENV_T]
+                m = env_info[b, ENV_MAP]
+                link = ti.Matrix.zero(ti.i32, U, U)
+                any_link = 0
+                for i in ti.static(range(U)):
+                    for j in ti.static(range(U)):
+                        if ti.static(i != j):
+                            link[i, j] = ti.select(links[b, i, j] != 0, 1, 0)
+                            any_link |= link[i, j]
+                evaporation = ti.f32(1.0)
+                if evaporate:
+                    evaporation = ti.f32(EVAPORATION)
+                first = 1 + chunk * CHUNK
+                last = ti.min(first + CHUNK, 1 + seeable_cells[m, 0])
+                for n in range(first, last):
+                    cell = seeable_cells[m, n]
+                    cell_seen = ti.Vector.zero(ti.i32, U)
+                    for i in ti.static(range(U)):
+                        cell_seen[i] = last_seen[(b * U + i) * NN + cell]
+                    merged_seen = cell_seen
+                    if any_link:
+                        # Each agent merges the *pre-exchange* maps of the agents it hears,
+                        # so read everything before writing anything.
+                        cell_known = ti.Vector.zero(ti.i32, U)
+                        for i in ti.static(range(U)):
+                            cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
+                        for i in ti.static(range(U)):
+                            merged_known = cell_known[i]
+                            for j in ti.static(range(U)):
+                                if ti.static(i != j):
+                                    if link[i, j]:
+                                        merged_known = ti.max(merged_known, cell_known[j])
+                                        merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
+                            if merged_known != cell_known[i]:
+                                known[(b * U + i) * NN + cell] = ti.u8(merged_known)
+                                grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
+                            if merged_seen[i] != cell_seen[i]:
+                                last_seen[(b * U + i) * NN + cell] = merged_seen[i]
+                    union_seen = -1
+                    for i in ti.static(range(U)):
+                        grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
+                        union_seen = ti.max(union_seen, merged_seen[i])
+                    state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
+                    value = pheromone[b * NN + cell] * evaporation
+                    pheromone[b * NN + cell] = value
+                    level = ti.min(value, ti.f32(PHEROMONE_MAX))
+                    state[b * 4 * NN + 3 * NN + cell] = ti.u8(
+                        ti.i32(ti.floor(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5)))
+                    )
+
+    return types.SimpleNamespace(reset=reset, advance=advance, merge_observe=merge_observe)

@@ -1,0 +1,245 @@
+"""The data-oriented simulator: batched state in torch tensors, stepped by Taichi kernels.
+
+:class:`Simulator` owns every tensor of ``B`` worlds and knows the order of
+the kernels; it makes no choices. Which agents talk (the link mask), what a
+reward is and what the agents do come from the caller (``piloc.env``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from piloc.sim import kernels as K
+from piloc.sim.backend import start_taichi
+from piloc.sim.config import WorldConfig
+from piloc.sim.los import sight_table
+
+
+def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check a stack of maps against the config and index their free cells.
+
+    Args:
+        maps: bool-like [M, N, N], nonzero where a cell is free.
+        names: optional M names used in error messages.
+    Returns:
+        ``pool`` uint8 [M, N, N]; ``free_cells`` int32 [M, 1 + F]: the count
+        of free cells, then their flat indices in row-major order; and
+        ``seeable_cells`` int32 [M, 1 + S], the same for the cells that can
+        ever be in view: free cells and obstacles with a free 8-neighbour.
+    Raises:
+        ValueError naming the first map that is the wrong size, has no free
+        cell, or has fewer free cells than agents plus targets.
+    """
+    maps = np.asarray(maps)
+    if maps.ndim == 2:
+        maps = maps[None]
+    n = config.map_size
+    if maps.ndim != 3 or len(maps) == 0:
+        raise ValueError(f"maps must be a non-empty [M, {n}, {n}] array of free cells, got shape {maps.shape}")
+    names = list(names) if names is not None else [f"map #{i}" for i in range(len(maps))]
+    if maps.shape[1:] != (n, n):
+        raise ValueError(
+            f"{names[0]} is {maps.shape[1]}x{maps.shape[2]} but world.map_size={n}; "
+            f"every map in a batch must be {n}x{n}"
+        )
+    free = maps != 0
+    counts = free.reshape(len(free), -1).sum(axis=1)
+    needed = config.n_agents + config.n_targets
+    for i, count in enumerate(counts):
+        if count == 0:
+            raise ValueError(f"{names[i]} has no free cell")
+        if count < needed:
+            raise ValueError(
+                f"{names[i]} has {count} free cells, fewer than n_agents + n_targets = {needed}"
+            )
+    padded = np.pad(free, ((0, 0), (1, 1), (1, 1)))
+    near_free = np.zeros_like(free)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            near_free |= padded[:, 1 + dy : 1 + dy + n, 1 + dx : 1 + dx + n]
+    return free.astype(np.uint8), _cell_lists(free), _cell_lists(free | near_free)
+
+
+def _cell_lists(masks: np.ndarray) -> np.ndarray:
+    """int32 [M, 1 + max count]: per mask, the count of set cells, then their flat indices."""
+    flat = masks.reshape(len(masks), -1)
+    counts = flat.sum(axis=1)
+    lists = np.zeros((len(masks), 1 + int(counts.max())), dtype=np.int32)
+    for i, row in enumerate(flat):
+        cells = np.flatnonzero(row)
+        lists[i, 0] = len(cells)
+        lists[i, 1 : 1 + len(cells)] = cells
+    return lists
+
+
+def pack_sight(radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The line-of-sight table in the kernels' packed layout: ``sight`` and ``sight_index``."""
+    table = sight_table(float(radius))
+    k, longest = table.rays.shape[:2]
+    packed = np.zeros((k, 3 + 2 * longest), dtype=np.int32)
+    packed[:, 0] = table.ray_lengths
+    packed[:, 1:3] = table.offsets
+    packed[:, 3:] = table.rays.reshape(k, -1)
+    return packed, table.index.copy()
+
+
+def mark_code_table(config: WorldConfig) -> np.ndarray:
+    """uint8 [A+1]: the observation code of a cell last seen ``age`` steps ago.
+
+    ``A`` is the first age whose mark is saturated; older cells share its code.
+    Built with the reference's own formula, so kernels and reference agree.
+    """
+    from piloc.sim.reference import mark_code
+
+    oldest = int(np.ceil(config.time_mark_max / config.time_mark_rate)) + 1
+    return np.asarray([mark_code(age, config) for age in range(oldest + 1)], dtype=np.uint8)
+
+
+class Simulator:
+    """``B`` PILOC worlds stepped together.
+
+    Args:
+        config: world settings.
+        maps: bool-like [M, N, N] pool of maps; each episode draws one.
+        batch_size: number of environments ``B``.
+        backend: Taichi backend, "cpu", "cuda" or "vulkan".
+        threads: Taichi CPU threads (results do not depend on it).
+        map_names: optional names of the maps, for error messages.
+
+    State tensors (all on ``self.device``; layouts in ``piloc.sim.kernels``):
+        ``env_info`` int32 [B, 5], ``agent_ints`` int32 [B, U, 5],
+        ``agent_floats`` float32 [B, U, 3], ``history`` int32 [B, U, H, 2],
+        ``targets`` int32 [B, G, 3], ``known`` uint8 [B, U, N, N]
+        (0 unknown, 1 free, 2 obstacle), ``last_seen`` int32 [B, U, N, N]
+        (-1 never), ``pheromone`` float32 [B, N, N].
+    Observation tensors, rewritten in place by every step:
+        ``grid`` uint8 [B, U, 3, N, N], ``window`` float32 [B, U, l, l],
+        ``state`` uint8 [B, 4, N, N] (see docs/environment.md).
+    """
+
+    def __init__(self, config: WorldConfig, maps, batch_size: int, backend: str = "cpu",
+                 threads: int | None = None, map_names=None):
+        self.config = config.validate()
+        if not isinstance(batch_size, (int, np.integer)) or isinstance(batch_size, bool) or batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} must be a positive integer")
+        self.device = start_taichi(backend, threads)
+        self.batch_size = B = int(batch_size)
+        U, G, N, H = config.n_agents, config.n_targets, config.map_size, config.history_length
+        pool, free_cells, seeable_cells = prepare_map_pool(maps, config, map_names)
+        sight, sight_index = pack_sight(config.view_radius)
+        device = self.device
+
+        def tensor(array):
+            return torch.from_numpy(np.ascontiguousarray(array)).to(device)
+
+        self.pool, self.free_cells, self.seeable_cells = tensor(pool), tensor(free_cells), tensor(seeable_cells)
+        self.n_maps = len(pool)
+
+        def zeros(*shape, dtype=torch.int32):
+            return torch.zeros(shape, dtype=dtype, device=device)
+
+        self.env_info = zeros(B, 5)
+        self.agent_ints = zeros(B, U, 5)
+        self.agent_floats = zeros(B, U, 3, dtype=torch.float32)
+        self.history = zeros(B, U, H, 2)
+        self.targets = zeros(B, G, 3)
+        self.known = zeros(B, U, N, N, dtype=torch.uint8)
+        self.last_seen = torch.full((B, U, N, N), -1, dtype=torch.int32, device=device)
+        self.pheromone = zeros(B, N, N, dtype=torch.float32)
+        self.grid = zeros(B, U, 3, N, N, dtype=torch.uint8)
+        self.window = zeros(B, U, config.window, config.window, dtype=torch.float32)
+        self.state = zeros(B, 4, N, N, dtype=torch.uint8)
+        self._no_override = torch.full((B,), -1, dtype=torch.int32, device=device)
+        self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
+
+        self.kernels = K.build_kernels(config, sight, sight_index, mark_code_table(config))
+        # Flat views of the per-cell arrays, the layout the kernels index by hand.
+        self._flat = {name: getattr(self, name).view(-1)
+                      for name in ("pool", "known", "last_seen", "pheromone", "grid", "state")}
+
+    # ----------------------------------------------------------------- views
+    @property
+    def positions(self) -> torch.Tensor:
+        """int32 [B, U, 2] agent cells (row, col); a view."""
+        return self.agent_ints[..., K.AGENT_ROW : K.AGENT_COL + 1]
+
+    @property
+    def step_count(self) -> torch.Tensor:
+        """int32 [B] steps taken in the current episode."""
+        return self.env_info[:, K.ENV_T]
+
+    @property
+    def targets_found(self) -> torch.Tensor:
+        """int32 [B] targets found so far this episode."""
+        return self.targets[..., K.TARGET_FOUND].sum(dim=1, dtype=torch.int32)
+
+    def quantities(self) -> dict[str, torch.Tensor]:
+        """What the last step measured per agent, for reward terms (views, [B, U]).
+
+        ``collided`` int32 (1 when the move was blocked), ``newly_revealed``
+        int32 (n_e), ``found_by_agent`` int32 (targets this agent saw found),
+        ``reexplore_sum`` float32 (sum of 1 + v_m / mark_max over passable cells
+        in view), ``pheromone_sum`` / ``pheromone_sum_before`` float32 (I and I').
+        """
+        return {
+            "collided": self.agent_ints[..., K.AGENT_COLLIDED],
+            "newly_revealed": self.agent_ints[..., K.AGENT_REVEALED],
+            "found_by_agent": self.agent_ints[..., K.AGENT_FOUND],
+            "reexplore_sum": self.agent_floats[..., K.AGENT_REEXPLORE],
+            "pheromone_sum": self.agent_floats[..., K.AGENT_PHEROMONE],
+            "pheromone_sum_before": self.agent_floats[..., K.AGENT_PHEROMONE_BEFORE],
+        }
+
+    # --------------------------------------------------------------- phases
+    def set_seeds(self, env_seeds: torch.Tensor, mask: torch.Tensor) -> None:
+        """Give masked environments new seeds and restart their episode count."""
+        keep = mask == 0
+        self.env_info[:, K.ENV_SEED] = torch.where(keep, self.env_info[:, K.ENV_SEED], env_seeds.to(torch.int32))
+        self.env_info[:, K.ENV_EPISODE] = torch.where(keep, self.env_info[:, K.ENV_EPISODE], 0)
+
+    def next_episode(self, mask: torch.Tensor) -> None:
+        self.env_info[:, K.ENV_EPISODE] += mask.to(torch.int32)
+
+    def reset(self, mask: torch.Tensor, map_override: torch.Tensor | None = None) -> None:
+        """Place agents and targets in the masked environments and sense (no finding).
+
+        Args:
+            mask: uint8 [B], nonzero for environments to reset.
+            map_override: int32 [B] map ids, -1 to draw one from the seed.
+        Call :meth:`exchange_and_observe` (with ``evaporate=False``) next.
+        """
+        override = self._no_override if map_override is None else map_override
+        f = self._flat
+        self.kernels.reset(mask, override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
+                           self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
+                           f["pheromone"], f["grid"], f["state"])
+        self._advance(self._no_actions, mask, stepping=False)
+
+    def move_and_sense(self, actions: torch.Tensor, mask: torch.Tensor) -> None:
+        """Phases 1 to 3 of a step: moves and target walk, pheromone deposit, sensing.
+
+        Args:
+            actions: int32 [B, U] in 0..3 (validated by the caller).
+            mask: uint8 [B], nonzero for environments that step.
+        """
+        self._advance(actions, mask, stepping=True)
+
+    def _advance(self, actions: torch.Tensor, mask: torch.Tensor, stepping: bool) -> None:
+        f = self._flat
+        self.kernels.advance(actions, mask, int(stepping), f["pool"], self.env_info, self.agent_ints,
+                             self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
+                             f["pheromone"], self.window, f["grid"], f["state"])
+
+    def exchange_and_observe(self, links: torch.Tensor, mask: torch.Tensor, evaporate: bool = True) -> None:
+        """Phases 4 and 5: merge maps over ``links``, evaporate, write observations.
+
+        Args:
+            links: uint8 [B, U, U]; ``links[b, i, j]`` nonzero means agent i
+                receives j's pre-exchange maps this step (the diagonal is ignored).
+            mask: uint8 [B], nonzero for environments to update.
+            evaporate: False right after a reset, whose field is already final.
+        """
+        f = self._flat
+        self.kernels.merge_observe(mask, links, int(evaporate), self.env_info, self.seeable_cells,
+                                   f["known"], f["last_seen"], f["pheromone"], f["grid"], f["state"])
