@@ -50,31 +50,37 @@ class WorldConfig:
 
     def validate(self) -> "WorldConfig":
         """Raise ``ValueError`` naming the first key outside its allowed range."""
+        n = self.map_size
+        # key: (kind, lowest, highest, whether the bounds themselves are allowed)
         checks = {
-            "n_agents": (1, MAX_AGENTS, int),
-            "n_targets": (1, MAX_TARGETS, int),
-            "map_size": (4, 1024, int),
-            "view_radius": (1.0, float(self.map_size), float),
-            "comm_range": (0.0, math.inf, float),
-            "pheromone_max": (1e-6, math.inf, float),
-            "pheromone_decay": (0.0, 0.999999, float),
-            "pheromone_window": (0, 2 * self.map_size + 1, int),
-            "time_mark_max": (1e-6, math.inf, float),
-            "time_mark_rate": (1e-9, math.inf, float),
-            "max_steps": (1, 2**30, int),
-            "history_length": (3, 64, int),
+            "n_agents": (int, 1, MAX_AGENTS, True),
+            "n_targets": (int, 1, MAX_TARGETS, True),
+            "map_size": (int, 4, 1024, True),
+            "view_radius": (float, 1.0, float(n), True),
+            "comm_range": (float, 0.0, math.inf, True),
+            "pheromone_max": (float, 0.0, math.inf, False),
+            "pheromone_decay": (float, 0.0, 1.0, None),  # 0 <= lambda < 1
+            "pheromone_window": (int, 0, 2 * n + 1, True),
+            "time_mark_max": (float, 0.0, math.inf, False),
+            "time_mark_rate": (float, 0.0, math.inf, False),
+            "max_steps": (int, 1, 2**30, True),
+            "history_length": (int, 3, 64, True),
         }
         for field in fields(self):
-            low, high, kind = checks[field.name]
+            kind, low, high, closed = checks[field.name]
             value = getattr(self, field.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"world.{field.name} must be a number, got {value!r}")
             if kind is int and int(value) != value:
                 raise ValueError(f"world.{field.name} must be an integer, got {value!r}")
-            if not (low <= value <= high) or (isinstance(value, float) and math.isnan(value)):
-                raise ValueError(
-                    f"world.{field.name}={value!r} is out of range; allowed is {low} to {high}"
-                )
+            if closed is True:
+                inside, allowed = low <= value <= high, f"{low} to {high}"
+            elif closed is False:
+                inside, allowed = low < value < high, f"greater than {low}"
+            else:
+                inside, allowed = low <= value < high, f"{low} or more and less than {high}"
+            if not inside or value != value:
+                raise ValueError(f"world.{field.name}={value!r} is out of range; allowed is {allowed}")
         if self.time_mark_max / self.time_mark_rate > 2**20:
             raise ValueError(
                 f"world.time_mark_rate={self.time_mark_rate!r} is too small for time_mark_max="

@@ -53,13 +53,6 @@ def mark_code(age: int, config: WorldConfig) -> int:
     return int(np.floor(f32(mark) / f32(config.time_mark_max) * f32(MARK_LEVELS) + f32(0.5)))
 
 
-def pheromone_code(value: float, config: WorldConfig) -> int:
-    """Byte code of a pheromone level in the global state: ``round(255 * P / P_max)``."""
-    f32 = np.float32
-    level = min(f32(value), f32(config.pheromone_max))
-    return int(np.floor(f32(level) / f32(config.pheromone_max) * f32(255) + f32(0.5)))
-
-
 def range_links(positions: np.ndarray, comm_range: float) -> np.ndarray:
     """Links between agents within ``comm_range`` of each other.
 
@@ -333,7 +326,7 @@ class ReferenceWorld:
         """Encode every agent's observation and the global state.
 
         Returns:
-            ``grid`` uint8 [B, U, 3, N, N] (occupancy, time mark, history),
+            ``grid`` uint8 [B, U, 3, N, N] (occupancy, time mark, trail),
             ``pheromone`` float32 [B, U, l, l], ``state`` uint8 [B, 4, N, N].
         """
         c = self.config
@@ -341,27 +334,30 @@ class ReferenceWorld:
         grid = np.zeros((b_count, u, 3, n, n), np.uint8)
         window = np.zeros((b_count, u, c.window, c.window), np.float32)
         state = np.zeros((b_count, 4, n, n), np.uint8)
+        occupancy = np.array([OCCUPANCY_CODE[k] for k in (UNKNOWN, FREE, OBSTACLE)], np.uint8)
         for b in range(b_count):
             t = int(self.t[b])
+            grid[b, :, 0] = occupancy[self.known[b]]
+            grid[b, :, 1] = self._mark_codes(self.last_seen[b], t)
             for i in range(u):
-                for row in range(n):
-                    for col in range(n):
-                        grid[b, i, 0, row, col] = OCCUPANCY_CODE[int(self.known[b, i, row, col])]
-                        seen = self.last_seen[b, i, row, col]
-                        grid[b, i, 1, row, col] = UNEXPLORED_CODE if seen < 0 else mark_code(t - seen, c)
                 # Oldest first so that the newest position wins where they coincide.
                 for age in (2, 1, 0):
                     row, col = self.history[b, i, age]
                     grid[b, i, 2, row, col] = HISTORY_CODES[age]
                 window[b, i] = self._window(b, i)
-            union_known = self.known[b].max(axis=0)
-            union_seen = self.last_seen[b].max(axis=0)
-            for row in range(n):
-                for col in range(n):
-                    state[b, 0, row, col] = OCCUPANCY_CODE[int(union_known[row, col])]
-                    seen = union_seen[row, col]
-                    state[b, 1, row, col] = UNEXPLORED_CODE if seen < 0 else mark_code(t - seen, c)
-                    state[b, 3, row, col] = pheromone_code(self.pheromone[b, row, col], c)
+            state[b, 0] = occupancy[self.known[b].max(axis=0)]
+            state[b, 1] = self._mark_codes(self.last_seen[b].max(axis=0), t)
             for row, col in self.agent_pos[b]:
                 state[b, 2, row, col] = 255
+            level = np.minimum(self.pheromone[b], np.float32(c.pheromone_max))
+            codes = np.floor(level / np.float32(c.pheromone_max) * np.float32(255) + np.float32(0.5))
+            state[b, 3] = codes.astype(np.uint8)
         return {"grid": grid, "pheromone": window, "state": state}
+
+    def _mark_codes(self, last_seen: np.ndarray, t: int) -> np.ndarray:
+        """uint8 codes of an array of last-seen steps at time ``t`` (``mark_code`` per cell)."""
+        codes = {age: mark_code(age, self.config) for age in np.unique(t - last_seen[last_seen >= 0])}
+        out = np.full(last_seen.shape, UNEXPLORED_CODE, np.uint8)
+        for age, code in codes.items():
+            out[(last_seen >= 0) & (t - last_seen == age)] = code
+        return out

@@ -1,0 +1,111 @@
+"""Bad input is rejected with errors that say what was expected."""
+
+import numpy as np
+import pytest
+import torch
+
+from piloc.env import PilocEnv
+from piloc.sim.config import WorldConfig
+
+
+def room(size: int = 12) -> np.ndarray:
+    grid = np.zeros((size, size), dtype=bool)
+    grid[1:-1, 1:-1] = True
+    return grid
+
+
+@pytest.fixture(scope="module")
+def env():
+    environment = PilocEnv(WorldConfig(map_size=12, n_targets=3), room()[None], batch_size=2)
+    environment.reset(seed=0)
+    return environment
+
+
+def test_actions_of_the_wrong_shape_are_rejected(env):
+    with pytest.raises(ValueError, match=r"shape \(2, 2\)"):
+        env.step(torch.zeros((2, 3), dtype=torch.int64))
+
+
+def test_float_actions_are_rejected(env):
+    with pytest.raises(ValueError, match="integer"):
+        env.step(torch.zeros((2, 2), dtype=torch.float32))
+
+
+@pytest.mark.parametrize("bad", [-1, 4, 100])
+def test_actions_out_of_range_are_rejected(env, bad):
+    actions = torch.zeros((2, 2), dtype=torch.int64)
+    actions[1, 0] = bad
+    with pytest.raises(ValueError, match=r"0\.\.3"):
+        env.step(actions)
+
+
+def test_numpy_actions_are_accepted(env):
+    env.step(np.array([[0, 1], [2, 3]]))
+
+
+@pytest.mark.parametrize(
+    "key,value,allowed",
+    [
+        ("n_agents", 0, "1 to 16"),
+        ("n_agents", 17, "1 to 16"),
+        ("n_targets", 0, "1 to"),
+        ("map_size", 2, "4 to"),
+        ("view_radius", 0.5, "1.0 to"),
+        ("comm_range", -1.0, "0.0 to"),
+        ("pheromone_max", 0.0, "greater than 0.0"),
+        ("pheromone_decay", 1.0, "0.0 or more and less than 1.0"),
+        ("max_steps", 0, "1 to"),
+        ("history_length", 2, "3 to 64"),
+    ],
+)
+def test_config_values_out_of_range_name_the_key_and_the_range(key, value, allowed):
+    with pytest.raises(ValueError, match=rf"world\.{key}=.*allowed is {allowed}"):
+        WorldConfig(**{key: value}).validate()
+
+
+def test_nan_is_rejected():
+    with pytest.raises(ValueError, match="world.view_radius=nan is out of range"):
+        WorldConfig(view_radius=float("nan")).validate()
+
+
+def test_even_pheromone_window_is_rejected():
+    with pytest.raises(ValueError, match="world.pheromone_window=4 must be odd"):
+        WorldConfig(pheromone_window=4).validate()
+
+
+def test_non_integer_count_is_rejected():
+    with pytest.raises(ValueError, match="world.n_agents must be an integer"):
+        WorldConfig(n_agents=2.5).validate()
+
+
+def test_map_of_the_wrong_size_names_the_map():
+    with pytest.raises(ValueError, match=r"map #0 is 12x12 but world.map_size=60"):
+        PilocEnv(WorldConfig(), room()[None], batch_size=1)
+
+
+def test_map_with_too_few_free_cells_names_the_map():
+    tiny = np.zeros((12, 12), dtype=bool)
+    tiny[5, 3:6] = True
+    with pytest.raises(ValueError, match=r"map #1 has 3 free cells, fewer than n_agents \+ n_targets = 8"):
+        PilocEnv(WorldConfig(map_size=12), np.stack([room(), tiny]), batch_size=1)
+
+
+def test_map_without_free_cells_names_the_map():
+    with pytest.raises(ValueError, match="map #0 has no free cell"):
+        PilocEnv(WorldConfig(map_size=12), np.zeros((1, 12, 12), bool), batch_size=1)
+
+
+def test_bad_batch_size_is_rejected():
+    with pytest.raises(ValueError, match="batch_size=0 must be a positive integer"):
+        PilocEnv(WorldConfig(map_size=12), room()[None], batch_size=0)
+
+
+def test_map_ids_out_of_range_are_rejected(env):
+    with pytest.raises(ValueError, match=r"map_ids must lie in 0\.\.0"):
+        env.reset(seed=0, map_ids=[0, 1])
+
+
+def test_step_before_reset_is_an_error():
+    fresh = PilocEnv(WorldConfig(map_size=12, n_targets=3), room()[None], batch_size=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        fresh.step(torch.zeros((2, 2), dtype=torch.int64))

@@ -1,0 +1,80 @@
+"""The Taichi kernels against the numpy reference, on the real dungeon maps."""
+
+import numpy as np
+import pytest
+import torch
+
+from piloc.env import PilocEnv, seeds_for
+from piloc.maps import load_dungeon
+from piloc.sim.config import WorldConfig
+from piloc.sim.reference import ReferenceWorld
+
+STEPS = 220
+
+
+def assert_same_world(env: PilocEnv, ref: ReferenceWorld, when: str) -> None:
+    sim = env.sim
+    assert np.array_equal(sim.positions.numpy(), ref.agent_pos), f"agent cells differ {when}"
+    assert np.array_equal(sim.targets[..., :2].numpy(), ref.target_pos), f"target cells differ {when}"
+    assert np.array_equal(sim.targets[..., 2].numpy(), ref.target_found), f"found targets differ {when}"
+    assert np.array_equal(sim.known.numpy(), ref.known), f"obstacle maps differ {when}"
+    assert np.array_equal(sim.last_seen.numpy(), ref.last_seen), f"last-seen steps differ {when}"
+    assert np.array_equal(sim.history.numpy(), ref.history), f"position histories differ {when}"
+    assert np.array_equal(sim.step_count.numpy(), ref.t), f"step counts differ {when}"
+    np.testing.assert_allclose(sim.pheromone.numpy(), ref.pheromone, rtol=1e-5, atol=1e-6,
+                               err_msg=f"pheromone differs {when}")
+
+
+def assert_same_observation(obs: dict, ref_obs: dict, when: str) -> None:
+    assert np.array_equal(obs["grid"].numpy(), ref_obs["grid"]), f"grid observations differ {when}"
+    assert np.array_equal(obs["state"].numpy(), ref_obs["state"]), f"global states differ {when}"
+    np.testing.assert_allclose(obs["pheromone"].numpy(), ref_obs["pheromone"], rtol=1e-5, atol=1e-6,
+                               err_msg=f"pheromone windows differ {when}")
+
+
+CASES = [
+    # (agents, view radius, comm range, batch)
+    (1, 5.0, 10.0, 3),
+    (2, 5.0, 10.0, 3),
+    (2, 3.0, 4.0, 3),
+    (2, 7.5, 0.0, 2),
+    (5, 5.0, 10.0, 2),
+    (5, 4.0, 25.0, 2),
+]
+
+
+@pytest.mark.parametrize("agents,radius,comm,batch", CASES)
+def test_kernels_match_reference_for_200_steps(agents, radius, comm, batch):
+    maps = load_dungeon("test").subset(range(40))
+    config = WorldConfig(n_agents=agents, n_targets=6, view_radius=radius, comm_range=comm, max_steps=60)
+    env = PilocEnv(config, maps, batch_size=batch)
+    ref = ReferenceWorld(config, maps.grids)
+    seed = 1000 + agents
+    obs = env.reset(seed=seed)
+    ref_obs = ref.reset([s & 0xFFFFFFFF for s in seeds_for(seed, batch).tolist()])
+    assert_same_observation(obs, ref_obs, "after reset")
+    rng = np.random.default_rng(agents)
+    episodes_ended = 0
+    for t in range(STEPS):
+        actions = rng.integers(0, 4, size=(batch, agents))
+        obs, reward, terminated, truncated, _ = env.step(torch.from_numpy(actions))
+        out = ref.step(actions)
+        when = f"at step {t}"
+        np.testing.assert_allclose(reward.numpy(), out["reward"], rtol=1e-5, atol=1e-5, err_msg=f"rewards {when}")
+        assert np.array_equal(terminated.numpy(), out["terminated"]), f"terminated differs {when}"
+        assert np.array_equal(truncated.numpy(), out["truncated"]), f"truncated differs {when}"
+        assert_same_observation(obs, out["obs"], when)
+        assert_same_world(env, ref, when)
+        episodes_ended += int((out["terminated"] | out["truncated"]).sum())
+    assert episodes_ended >= batch * 3, "the rollout should cross several auto-resets"
+
+
+def test_reference_explicit_map_ids_match():
+    maps = load_dungeon("test").subset(range(10))
+    config = WorldConfig()
+    env = PilocEnv(config, maps, batch_size=2)
+    ref = ReferenceWorld(config, maps.grids)
+    obs = env.reset(seed=7, map_ids=[3, 9])
+    ref_obs = ref.reset([s & 0xFFFFFFFF for s in seeds_for(7, 2).tolist()], map_ids=[3, 9])
+    assert env.sim.env_info[:, 0].tolist() == [3, 9]
+    assert_same_observation(obs, ref_obs, "after reset with map ids")
