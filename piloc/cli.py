@@ -13,6 +13,7 @@ import sys
 # Modules that contribute sub-commands, in the order ``piloc --help`` lists them.
 COMMAND_MODULES = (
     "piloc.maps.cli",
+    "piloc.bench.cli",
 )
 
 

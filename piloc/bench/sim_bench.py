@@ -1,0 +1,187 @@
+"""Benchmark of the simulator step: Taichi kernels, numpy reference and the machine's floor.
+
+``piloc bench sim`` measures, for each batch size, in a fresh process (so
+that each size's resident memory is its own):
+
+* the Taichi step with observation building, in agent-steps per second;
+* the numpy reference's step (on at most ``--reference-envs`` environments:
+  it loops over environments in Python, so its time is linear in ``B``);
+* the floor: one plain torch copy of the bytes a step's observation holds
+  (``grid`` + ``pheromone`` + ``state``), the least any step could cost;
+* the peak resident memory of the process.
+
+Medians over ``--steps`` timed steps after ``--warmup`` steps, with uniform
+random actions on the real training maps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+DEFAULT_SIZES = (1, 64, 1024, 16384)
+
+
+def median_seconds(function, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs: int, extra: str | None) -> dict:
+    """Time one batch size in this process and return its row."""
+    import torch
+
+    from piloc.env import PilocEnv
+    from piloc.maps import load_dungeon
+    from piloc.sim.config import WorldConfig
+    from piloc.sim.reference import ReferenceWorld
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    maps = load_dungeon("train")
+    config = WorldConfig(n_agents=agents)
+    env = _build_env(config, maps, batch, extra)
+    env.reset(seed=0)
+    generator = torch.Generator().manual_seed(0)
+    actions = torch.randint(0, 4, (warmup + steps, batch, agents), generator=generator, dtype=torch.int32)
+    for t in range(warmup):
+        env.step(actions[t])
+    counter = iter(range(warmup, warmup + steps))
+    step_time = median_seconds(lambda: env.step(actions[next(counter)]), steps)
+
+    observation = env.observation
+    sources = [tensor.clone() for tensor in observation.values()]
+    floor_bytes = sum(tensor.numel() * tensor.element_size() for tensor in sources)
+
+    def copy_once():
+        for target, source in zip(observation.values(), sources):
+            target.copy_(source)
+
+    floor_time = median_seconds(copy_once, max(steps, 10))
+
+    reference_batch = min(batch, reference_envs)
+    reference = ReferenceWorld(config, maps.grids[:200])
+    reference.reset(list(range(reference_batch)))
+    reference_actions = np.random.default_rng(0).integers(0, 4, (8, reference_batch, agents))
+    counter = iter(range(8))
+    reference_time = median_seconds(lambda: reference.step(reference_actions[next(counter)]), 5)
+    reference_time_per_env = reference_time / reference_batch
+
+    peak_rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "batch": batch,
+        "agents": agents,
+        "variant": extra or "bare",
+        "step_ms": step_time * 1e3,
+        "agent_steps_per_s": batch * agents / step_time,
+        "reference_envs": reference_batch,
+        "reference_agent_steps_per_s": agents / reference_time_per_env,
+        "floor_ms": floor_time * 1e3,
+        "floor_mb": floor_bytes / 1e6,
+        "step_over_floor": step_time / floor_time,
+        "taichi_over_reference": reference_time_per_env * batch / step_time,
+        "peak_rss_mb": peak_rss_kib / 1024,
+    }
+
+
+def _build_env(config, maps, batch, extra):
+    from piloc.env import PilocEnv
+
+    if extra is None:
+        return PilocEnv(config, maps, batch_size=batch)
+    # Variants with plugins are built through the plugin system (piloc.bench.variants).
+    from piloc.bench.variants import build_variant
+
+    return build_variant(extra, config, maps, batch)
+
+
+def format_table(rows: list[dict]) -> str:
+    header = (
+        "| B | variant | step (ms) | agent-steps/s | reference agent-steps/s | floor (ms) | "
+        "step / floor | Taichi / reference | peak RSS (MB) |"
+    )
+    lines = [header, "|" + "---|" * 9]
+    for row in rows:
+        lines.append(
+            f"| {row['batch']} | {row['variant']} | {row['step_ms']:.2f} | {row['agent_steps_per_s']:,.0f} | "
+            f"{row['reference_agent_steps_per_s']:,.0f} (on {row['reference_envs']} envs) | "
+            f"{row['floor_ms']:.3f} | {row['step_over_floor']:.1f}x | "
+            f"{row['taichi_over_reference']:,.0f}x | {row['peak_rss_mb']:,.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def machine_line() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+
+
+def run(args: argparse.Namespace) -> int:
+    rows = []
+    variants = [None] + list(args.variant or [])
+    for batch in args.sizes:
+        for variant in variants:
+            command = [sys.executable, "-m", "piloc.bench.sim_bench", "--one", str(batch),
+                       "--agents", str(args.agents), "--steps", str(args.steps), "--warmup", str(args.warmup),
+                       "--reference-envs", str(args.reference_envs)]
+            if variant:
+                command += ["--extra", variant]
+            result = subprocess.run(command, capture_output=True, text=True)
+            if result.returncode != 0:
+                print(result.stderr, file=sys.stderr)
+                return result.returncode
+            row = json.loads(result.stdout.strip().splitlines()[-1])
+            rows.append(row)
+            print(f"B={batch} {row['variant']}: {row['agent_steps_per_s']:,.0f} agent-steps/s", file=sys.stderr)
+    print(f"Machine: {machine_line()}")
+    print(format_table(rows))
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"machine": machine_line(), "rows": rows}, handle, indent=2)
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="batch sizes B")
+    parser.add_argument("--agents", type=int, default=2, help="agents per environment U")
+    parser.add_argument("--steps", type=int, default=30, help="timed steps per size")
+    parser.add_argument("--warmup", type=int, default=10, help="untimed steps first")
+    parser.add_argument("--reference-envs", type=int, default=16, help="most environments the reference runs")
+    parser.add_argument("--variant", action="append", help="also time a plugin variant (see piloc.bench.variants)")
+    parser.add_argument("--json", help="also write the rows to this JSON file")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--extra", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.one is not None:
+        row = measure_one(args.one, args.agents, args.steps, args.warmup, args.reference_envs, args.extra)
+        print(json.dumps(row))
+        return 0
+    return run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
