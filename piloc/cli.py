@@ -12,7 +12,9 @@ import sys
 
 # Modules that contribute sub-commands, in the order ``piloc --help`` lists them.
 COMMAND_MODULES = (
+    "piloc.config_cli",
     "piloc.maps.cli",
+    "piloc.render_cli",
     "piloc.bench.cli",
 )
 
@@ -30,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args) or 0)
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, FileNotFoundError, RuntimeError) as error:
         # User errors get one clear line, not a traceback.
         print(f"piloc {args.command}: error: {error}", file=sys.stderr)
         return 2

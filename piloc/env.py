@@ -37,7 +37,6 @@ from piloc.sim import hashing
 from piloc.sim.config import WorldConfig
 from piloc.sim.simulator import Simulator
 
-LinksFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 OBSERVATION_KEYS = ("grid", "pheromone", "state")
 
 
@@ -52,6 +51,21 @@ def range_links(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
     linked = distance_sq <= comm_range * comm_range
     eye = torch.eye(positions.shape[1], dtype=torch.bool, device=positions.device)
     return (linked & ~eye).to(torch.uint8)
+
+
+class RangeComm:
+    """The default comm strategy: single-hop links between agents within ``comm_range``."""
+
+    def __init__(self, comm_range: float, map_size: int):
+        self.comm_range = comm_range
+        self.message_bytes = 5 * map_size**2
+
+    def links(self, positions: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        return range_links(positions, self.comm_range)
+
+    def cost(self, links: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        messages = links.sum(dim=(1, 2), dtype=torch.float32)
+        return messages, messages * float(self.message_bytes)
 
 
 def spec_reward(quantities: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -86,15 +100,23 @@ class PilocEnv:
         maps: bool-like [M, N, N] pool of maps, or a ``MapSet``.
         batch_size: ``B``.
         autoreset: reset finished environments inside ``step`` (see module doc).
-        links_fn: ``(positions int32 [B,U,2], step_count int32 [B]) -> uint8 [B,U,U]``,
-            which agents exchange maps each step; default: range links within ``comm_range``.
+        comm: an object with ``links(positions int32 [B,U,2], step int32 [B]) ->
+            uint8 [B,U,U]`` and ``cost(links) -> (messages [B], bytes [B])``
+            (a :class:`~piloc.plugin_api.CommStrategy`); default :class:`RangeComm`.
         reward_fn: ``quantities -> float32 [B, U]``; default: SPEC's reward.
+        planner: optional :class:`~piloc.plugin_api.FallbackPlanner` that may
+            replace the policy's actions before each step.
+        observers: objects with ``on_episode_end(EpisodeBatch)``, told after
+            every step in which an episode ended.
         backend, threads: Taichi backend and CPU threads.
+
+    Built from an experiment config by :func:`piloc.build.make_env`, which
+    picks the comm strategy, reward terms and planner from plugins.
     """
 
     def __init__(self, config: WorldConfig | None = None, maps=None, batch_size: int = 1, *,
-                 autoreset: bool = True, links_fn: LinksFn | None = None,
-                 reward_fn: Callable | None = None, backend: str = "cpu", threads: int | None = None):
+                 autoreset: bool = True, comm=None, reward_fn: Callable | None = None, planner=None,
+                 observers: Sequence = (), backend: str = "cpu", threads: int | None = None):
         self.config = (config or WorldConfig()).validate()
         names = None
         if maps is None:
@@ -107,13 +129,20 @@ class PilocEnv:
         self.batch_size, self.n_agents = self.sim.batch_size, self.config.n_agents
         self.device = self.sim.device
         self.autoreset = autoreset
-        self.links_fn = links_fn or (lambda positions, _: range_links(positions, self.config.comm_range))
+        self.comm = comm or RangeComm(self.config.comm_range, self.config.map_size)
         self.reward_fn = reward_fn or spec_reward
+        self.planner = planner
+        self.observers = list(observers)
         B = self.batch_size
         self._all = torch.ones(B, dtype=torch.uint8, device=self.device)
         self.active = self._all.clone()
         self.episode_return = torch.zeros(B, self.n_agents, dtype=torch.float32, device=self.device)
+        self.episode_messages = torch.zeros(B, dtype=torch.float32, device=self.device)
+        self.episode_bytes = torch.zeros(B, dtype=torch.float32, device=self.device)
         self.observation = {"grid": self.sim.grid, "pheromone": self.sim.window, "state": self.sim.state}
+        if not self.config.pheromone_observation:
+            # The ablation removes the mechanism from what agents see.
+            del self.observation["pheromone"]
         self._needs_reset = True
 
     # ------------------------------------------------------------------ API
@@ -142,6 +171,8 @@ class PilocEnv:
         self._reset_masked(self._all, override)
         self.active.fill_(1)
         self.episode_return.zero_()
+        self.episode_messages.zero_()
+        self.episode_bytes.zero_()
         self._needs_reset = False
         return self.observation
 
@@ -153,24 +184,37 @@ class PilocEnv:
         Returns:
             ``(observation, reward float32 [B, U], terminated bool [B],
             truncated bool [B], info)``. ``info`` has ``targets_found``
-            int32 [B] and, when an episode ended, ``final``: a dict with
-            ``env_ids`` int64 [D], ``observation`` (each tensor [D, ...]),
-            ``episode_return`` float32 [D, U], ``episode_length`` int32 [D],
-            ``targets_found`` int32 [D].
+            int32 [B], ``messages`` and ``bytes`` float32 [B] (this step's
+            map exchange), ``fallback`` bool [B, U] when a planner is set
+            (agents it drove this step) and, when an episode ended,
+            ``final``: a dict with ``env_ids`` int64 [D], ``observation``
+            (each tensor [D, ...]), ``episode_return`` float32 [D, U],
+            ``episode_length`` int32 [D], ``targets_found`` int32 [D],
+            ``messages`` and ``bytes`` float32 [D] (episode totals).
         """
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
         actions = self._check_actions(actions)
         sim = self.sim
         mask = self.active
-        sim.move_and_sense(actions, mask)
-        sim.exchange_and_observe(self._links(), mask)
-        reward = self.reward_fn(sim.quantities()) * mask.to(torch.float32)[:, None]
+        info = {}
+        if self.planner is not None:
+            actions = self._call_plugin("fallback planner", "override", self.planner.override, actions)
+            info["fallback"] = self.planner.active()
+        sim.move(actions, mask)
+        links = self._links()
+        sim.sense_and_observe(links, mask)
+        stepped = mask.to(torch.float32)
+        messages, sent_bytes = self._call_plugin("comm strategy", "cost", self.comm.cost, links)
+        messages, sent_bytes = messages * stepped, sent_bytes * stepped
+        self.episode_messages += messages
+        self.episode_bytes += sent_bytes
+        reward = self.reward_fn(sim.quantities()) * stepped[:, None]
         self.episode_return += reward
         found = sim.targets_found
         terminated = found == self.config.n_targets
         truncated = (sim.step_count >= self.config.max_steps) & ~terminated
-        info = {"targets_found": found}
+        info.update(targets_found=found, messages=messages, bytes=sent_bytes)
         done = (terminated | truncated) & (mask != 0)
         if bool(done.any()):
             ids = done.nonzero().squeeze(1)
@@ -180,29 +224,62 @@ class PilocEnv:
                 "episode_return": self.episode_return[ids].clone(),
                 "episode_length": sim.step_count[ids].clone(),
                 "targets_found": found[ids].clone(),
+                "messages": self.episode_messages[ids].clone(),
+                "bytes": self.episode_bytes[ids].clone(),
             }
+            self._tell_observers(info["final"])
             if self.autoreset:
                 done_mask = done.to(torch.uint8)
                 sim.next_episode(done_mask)
                 self._reset_masked(done_mask, None)
                 self.episode_return[ids] = 0
+                self.episode_messages[ids] = 0
+                self.episode_bytes[ids] = 0
             else:
                 self.active[ids] = 0
         return self.observation, reward, terminated, truncated, info
 
     # -------------------------------------------------------------- helpers
+    def _call_plugin(self, role: str, method: str, function, *args):
+        try:
+            return function(*args)
+        except Exception as error:  # noqa: BLE001 - re-raised naming the plugin
+            from piloc.plugin_api import PluginError
+
+            owner = getattr(self, "plugin_names", {}).get(role, type(function.__self__).__name__)
+            raise PluginError(f"{role} {owner!r} raised in {method}(): {error}") from error
+
     def _links(self) -> torch.Tensor:
-        links = self.links_fn(self.sim.positions, self.sim.step_count)
+        links = self._call_plugin("comm strategy", "links", self.comm.links, self.sim.positions, self.sim.step_count)
         expected = (self.batch_size, self.n_agents, self.n_agents)
-        if tuple(links.shape) != expected or links.dtype != torch.uint8:
-            raise ValueError(
-                f"links must be uint8 of shape {expected}, got {links.dtype} {tuple(links.shape)}"
-            )
+        if not isinstance(links, torch.Tensor) or tuple(links.shape) != expected or links.dtype != torch.uint8:
+            from piloc.plugin_api import PluginError
+
+            got = f"{links.dtype} {tuple(links.shape)}" if isinstance(links, torch.Tensor) else type(links).__name__
+            owner = getattr(self, "plugin_names", {}).get("comm strategy", type(self.comm).__name__)
+            raise PluginError(f"comm strategy {owner!r}: links() must return uint8 of shape {expected}, got {got}")
         return links.contiguous()
 
     def _reset_masked(self, mask: torch.Tensor, override) -> None:
         self.sim.reset(mask, override)
-        self.sim.exchange_and_observe(self._links(), mask, evaporate=False)
+        self.sim.sense_and_observe(self._links(), mask, stepping=False)
+        if self.planner is not None:
+            self._call_plugin("fallback planner", "reset", self.planner.reset, mask)
+
+    def _tell_observers(self, final: dict) -> None:
+        if not self.observers:
+            return
+        from piloc.plugin_api import EpisodeBatch
+
+        batch = EpisodeBatch(
+            env_ids=final["env_ids"], episode_return=final["episode_return"],
+            episode_length=final["episode_length"], targets_found=final["targets_found"],
+            success=final["targets_found"] == self.config.n_targets,
+            messages=final["messages"], bytes=final["bytes"],
+        )
+        for observer in self.observers:
+            if hasattr(observer, "on_episode_end"):
+                self._call_plugin("observer", "on_episode_end", observer.on_episode_end, batch)
 
     def _check_actions(self, actions) -> torch.Tensor:
         expected = (self.batch_size, self.n_agents)

@@ -1,0 +1,2 @@
+# No communication: each agent keeps only what it saw itself.
+name: none

@@ -1,0 +1,2 @@
+# Always follow the policy.
+name: none

@@ -1,0 +1,248 @@
+"""Experiment configs: dataclass schemas, YAML files under ``configs/``, ``key=value`` overrides.
+
+An experiment file (``configs/experiment/NAME.yaml``) may start with a
+``defaults`` list that picks one file per group, BenchMARL style::
+
+    defaults:
+      - comm: range          # configs/comm/range.yaml becomes the `comm` section
+      - rewards: paper
+      - fallback: none
+
+Then come the file's own values, then the command line's. A command-line
+override is either a group choice (``comm=lossy``) or a dotted key
+(``comm.params.drop_probability=0.3``, ``world.n_agents=3``). Everything is
+checked against :class:`ExperimentConfig`: a misspelled key is an error that
+names it and suggests the closest valid key; a wrong type names the key and
+the type it needs. Plugin parameters are checked against the plugin's own
+schema when the plugin is built.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
+
+from piloc.sim.config import WorldConfig
+
+def _config_root() -> Path:
+    """The ``configs/`` folder: the checkout's when run from one, else the installed copy."""
+    import piloc_configs
+
+    return Path(piloc_configs.__file__).resolve().parent
+
+
+CONFIG_ROOT = _config_root()
+GROUPS = ("comm", "rewards", "fallback", "train", "eval")
+
+
+@dataclass
+class MapsConfig:
+    """Which maps an experiment uses."""
+
+    #: "dungeon" (the shipped data set), "rooms" (procedural) or "movingai".
+    source: str = "dungeon"
+    #: Split trained on (dungeon: "train" or "test").
+    train_split: str = "train"
+    #: Split evaluated on.
+    eval_split: str = "test"
+    #: For source=movingai: a .map file or a folder of them.
+    path: str = ""
+    #: For source=rooms: how many maps to generate, and their seed.
+    count: int = 256
+    seed: int = 0
+
+
+@dataclass
+class PluginChoice:
+    """A mechanism picked by name, with its parameters."""
+
+    #: The registered name (``piloc plugins`` lists them).
+    name: str = "none"
+    #: Parameters, checked against the plugin's schema when it is built.
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class RewardChoice:
+    """One reward term in the sum: which term, its weight and its parameters."""
+
+    #: The registered reward term name.
+    name: str = ""
+    #: Multiplies the term's value.
+    weight: float = 1.0
+    #: Parameters, checked against the term's schema when it is built.
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ExperimentConfig:
+    """Everything one experiment needs. Sections match the ``configs/`` groups."""
+
+    #: A short name for run folders and tables.
+    name: str = "piloc"
+    #: One line saying what this variant is.
+    description: str = ""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    maps: MapsConfig = field(default_factory=MapsConfig)
+    comm: PluginChoice = field(default_factory=lambda: PluginChoice(name="range"))
+    #: Reward terms by label; each entry picks a term, a weight and parameters.
+    rewards: dict[str, RewardChoice] = field(default_factory=dict)
+    fallback: PluginChoice = field(default_factory=PluginChoice)
+    #: Trainer settings (schema: piloc.train.config.TrainConfig).
+    train: dict[str, Any] = field(default_factory=dict)
+    #: Evaluation settings (schema: piloc.eval.config.EvalConfig).
+    eval: dict[str, Any] = field(default_factory=dict)
+
+
+class ConfigError(ValueError):
+    """A config file or override is wrong; the message names the key."""
+
+
+def schema() -> DictConfig:
+    """The structured (typed) empty experiment config."""
+    return OmegaConf.structured(ExperimentConfig)
+
+
+def experiment_names() -> list[str]:
+    return sorted(path.stem for path in (CONFIG_ROOT / "experiment").glob("*.yaml"))
+
+
+def group_choices(group: str) -> list[str]:
+    return sorted(path.stem for path in (CONFIG_ROOT / group).glob("*.yaml"))
+
+
+def _read_yaml(path: Path) -> DictConfig:
+    try:
+        loaded = OmegaConf.load(path)
+    except OmegaConfBaseException as error:
+        raise ConfigError(f"{path}: {error}") from error
+    if not isinstance(loaded, DictConfig):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return loaded
+
+
+def _group_file(group: str, choice: str) -> DictConfig:
+    if group not in GROUPS:
+        raise ConfigError(f"unknown config group {group!r}; groups are {', '.join(GROUPS)}")
+    path = CONFIG_ROOT / group / f"{choice}.yaml"
+    if not path.exists():
+        raise ConfigError(
+            f"no {group} config named {choice!r}; available: {', '.join(group_choices(group))}"
+        )
+    return _read_yaml(path)
+
+
+def _experiment_path(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return path
+    candidate = CONFIG_ROOT / "experiment" / f"{name_or_path}.yaml"
+    if candidate.exists():
+        return candidate
+    raise ConfigError(
+        f"no experiment config {name_or_path!r}: not a YAML file and not one of "
+        f"{', '.join(experiment_names())}"
+    )
+
+
+def _suggest(key: str, node: DictConfig | None) -> str:
+    if node is None:
+        return ""
+    close = difflib.get_close_matches(key.split(".")[-1], [str(k) for k in node.keys()], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _merge(base: DictConfig, update, where: str) -> DictConfig:
+    try:
+        return OmegaConf.merge(base, update)
+    except (ConfigKeyError, ConfigAttributeError) as error:
+        key = error.full_key or getattr(error, "key", "") or "?"
+        parent = OmegaConf.select(base, ".".join(str(key).split(".")[:-1])) if "." in str(key) else base
+        raise ConfigError(f"{where}: unknown key {key!r}{_suggest(str(key), parent if isinstance(parent, DictConfig) else None)}") from error
+    except ValidationError as error:
+        raise ConfigError(f"{where}: key {error.full_key!r}: {error.msg.splitlines()[0]}") from error
+
+
+def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+    """Compose, merge and check an experiment config.
+
+    Args:
+        name_or_path: an experiment name under ``configs/experiment`` or a YAML path.
+        overrides: ``group=choice`` or ``dotted.key=value`` strings, applied last.
+    Returns:
+        a typed (structured) OmegaConf config of :class:`ExperimentConfig`.
+    Raises:
+        ConfigError naming the offending file, key or choice.
+    """
+    path = _experiment_path(name_or_path)
+    experiment = _read_yaml(path)
+    choices: dict[str, str] = {}
+    defaults = experiment.pop("defaults", []) if "defaults" in experiment else []
+    for entry in defaults:
+        if not isinstance(entry, DictConfig) or len(entry) != 1:
+            raise ConfigError(f"{path}: each defaults entry must look like 'group: choice', got {entry}")
+        (group, choice), = entry.items()
+        choices[str(group)] = str(choice)
+    dotted: list[str] = []
+    for override in overrides:
+        if "=" not in override:
+            raise ConfigError(f"override {override!r} must look like key=value or group=choice")
+        key, value = override.split("=", 1)
+        if key in GROUPS and "." not in key:
+            choices[key] = value
+        else:
+            dotted.append(override)
+    config = schema()
+    for group, choice in choices.items():
+        config = _merge(config, OmegaConf.create({group: _group_file(group, choice)}), f"{group}/{choice}.yaml")
+    config = _merge(config, experiment, str(path))
+    if dotted:
+        try:
+            update = OmegaConf.from_dotlist(dotted)
+        except OmegaConfBaseException as error:
+            raise ConfigError(f"bad override: {error}") from error
+        config = _merge(config, update, "command line")
+    world = OmegaConf.to_object(config.world)
+    try:
+        world.validate()
+    except ValueError as error:
+        raise ConfigError(str(error)) from error
+    return config
+
+
+def world_config(config: DictConfig) -> WorldConfig:
+    """The checked :class:`WorldConfig` of an experiment config."""
+    return OmegaConf.to_object(config.world).validate()
+
+
+def validate_params(params_schema: type, values, where: str):
+    """Check plugin parameters against the plugin's dataclass; return an instance.
+
+    Raises ConfigError naming ``where.key`` for unknown keys (with the closest
+    valid key) and wrong types.
+    """
+    if isinstance(values, (DictConfig, ListConfig)):
+        values = OmegaConf.to_container(values, resolve=True)
+    values = dict(values or {})
+    known = [f.name for f in dataclasses.fields(params_schema)]
+    for key in values:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            allowed = ", ".join(known) or "none"
+            raise ConfigError(f"{where}: unknown key {key!r}{hint} (allowed: {allowed})")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(params_schema), values)
+    except ValidationError as error:
+        raise ConfigError(f"{where}.{error.full_key}: {error.msg.splitlines()[0]}") from error
+    return OmegaConf.to_object(merged)
+
+
+def to_yaml(config: DictConfig) -> str:
+    return OmegaConf.to_yaml(config, resolve=True)
