@@ -89,6 +89,9 @@ def seeds_for(seed, batch_size: int) -> torch.Tensor:
         values = [int(s) for s in (seed.tolist() if hasattr(seed, "tolist") else seed)]
         if len(values) != batch_size:
             raise ValueError(f"seed must be an int or {batch_size} per-environment ints, got {len(values)}")
+        bad = [v for v in values if not 0 <= v <= hashing.MASK32]
+        if bad:
+            raise ValueError(f"per-environment seeds must lie in 0..2**32-1, got {bad[0]}")
     return torch.tensor([hashing.to_int32(v) for v in values], dtype=torch.int32)
 
 
