@@ -39,6 +39,8 @@ def _config_root() -> Path:
 
 CONFIG_ROOT = _config_root()
 GROUPS = ("comm", "rewards", "fallback", "train", "eval")
+# Groups whose choice may also be any installed plugin of this kind.
+PLUGIN_GROUPS = {"comm": "comm", "fallback": "fallback"}
 
 
 @dataclass
@@ -131,6 +133,12 @@ def _group_file(group: str, choice: str) -> DictConfig:
     if group not in GROUPS:
         raise ConfigError(f"unknown config group {group!r}; groups are {', '.join(GROUPS)}")
     path = CONFIG_ROOT / group / f"{choice}.yaml"
+    if not path.exists() and group in PLUGIN_GROUPS:
+        # A plugin without a shipped file (a third-party one, say) is chosen with its defaults.
+        from piloc.plugin_manager import registry
+
+        if choice in registry(PLUGIN_GROUPS[group]):
+            return OmegaConf.create({"name": choice})
     if not path.exists():
         raise ConfigError(
             f"no {group} config named {choice!r}; available: {', '.join(group_choices(group))}"

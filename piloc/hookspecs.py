@@ -33,7 +33,8 @@ hookimpl = pluggy.HookimplMarker("piloc")
 def piloc_comm_strategies() -> list[Registration]:
     """Register communication strategies.
 
-    Called when the plugin manager is built, to learn the names on offer.
+    Called when the plugin manager is first asked for comm strategies, to
+    learn the names on offer.
     Each registration's builder receives the strategy's validated
     parameters and a :class:`~piloc.plugin_api.BuildContext` and returns a
     :class:`~piloc.plugin_api.CommStrategy`, whose ``links`` method runs
@@ -52,7 +53,8 @@ def piloc_comm_strategies() -> list[Registration]:
 def piloc_reward_terms() -> list[Registration]:
     """Register reward terms.
 
-    Each registration's builder returns a :class:`~piloc.plugin_api.RewardTerm`;
+    Called when the plugin manager is first asked for reward terms. Each
+    registration's builder returns a :class:`~piloc.plugin_api.RewardTerm`;
     every step the environment sums ``weight * term(quantities)`` over the
     terms its config lists. The weight comes from the config, not the term.
 
@@ -69,6 +71,7 @@ def piloc_reward_terms() -> list[Registration]:
 def piloc_fallback_planners() -> list[Registration]:
     """Register fallback planners.
 
+    Called when the plugin manager is first asked for fallback planners.
     Each registration's builder returns a
     :class:`~piloc.plugin_api.FallbackPlanner`, which sees the policy's
     actions before every step and may replace some of them.

@@ -107,6 +107,11 @@ def build(kind: str, name: str, params, context):
     values = validate_params(provided.registration.params, params, f"{kind}.params")
     try:
         return provided.registration.build(values, context)
+    except ValueError as error:
+        # A builder rejecting a parameter value is a config error, not a plugin failure.
+        from piloc.config import ConfigError
+
+        raise ConfigError(f"{kind} {name!r} (plugin {provided.plugin!r}): {error}") from error
     except Exception as error:  # noqa: BLE001 - re-raised with the plugin's name
         raise PluginError(
             f"plugin {provided.plugin!r} raised while building {kind} {name!r} "

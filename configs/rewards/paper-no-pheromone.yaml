@@ -11,9 +11,11 @@ reexploration:
   # Multiplies the term.
   weight: 1.0
   params:
-    # r_re = 0.01 * sum(1 + v_m / 0.3) - 1, or 0.1 on finding a target.
+    # r_re = scale * sum over passable cells in view of (1 + v_m / 0.3) + offset ...
     scale: 0.01
+    # ... (the paper's "- 1") ...
     offset: -1.0
+    # ... or this on a step the agent finds a target.
     found_value: 0.1
 collision:
   name: collision

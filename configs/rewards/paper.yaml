@@ -11,9 +11,11 @@ reexploration:
   # Multiplies the term.
   weight: 1.0
   params:
-    # r_re = 0.01 * sum(1 + v_m / 0.3) - 1, or 0.1 on finding a target.
+    # r_re = scale * sum over passable cells in view of (1 + v_m / 0.3) + offset ...
     scale: 0.01
+    # ... (the paper's "- 1") ...
     offset: -1.0
+    # ... or this on a step the agent finds a target.
     found_value: 0.1
 collision:
   name: collision
@@ -27,8 +29,9 @@ pheromone:
   # Multiplies the term.
   weight: 1.0
   params:
-    # r_ph = alpha (I' - I) / I' + beta (I' - I).
+    # r_ph = alpha (I' - I) / I' + beta (I' - I): alpha weighs the relative change ...
     alpha: 0.1
+    # ... and beta the absolute change.
     beta: 0.1
 target_found:
   name: target_found

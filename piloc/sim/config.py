@@ -42,6 +42,9 @@ class WorldConfig:
     max_steps: int = 250
     #: Positions remembered per agent (the hybrid fallback reads the last 10).
     history_length: int = 10
+    #: Show agents the pheromone window (and the critic the field); False is the
+    #: paper's "-ph" ablation. The field is still simulated.
+    pheromone_observation: bool = True
 
     @property
     def window(self) -> int:
@@ -66,7 +69,11 @@ class WorldConfig:
             "max_steps": (int, 1, 2**30, True),
             "history_length": (int, 3, 64, True),
         }
+        if not isinstance(self.pheromone_observation, bool):
+            raise ValueError(f"world.pheromone_observation must be true or false, got {self.pheromone_observation!r}")
         for field in fields(self):
+            if field.name not in checks:
+                continue
             kind, low, high, closed = checks[field.name]
             value = getattr(self, field.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):

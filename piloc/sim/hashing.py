@@ -60,3 +60,26 @@ def to_int32(x: int) -> int:
     """Reinterpret a uint32 as the int32 with the same bits (torch has no uint32 math)."""
     x &= MASK32
     return x - (1 << 32) if x >= (1 << 31) else x
+
+
+def mix32_tensor(x):
+    """``mix32`` on an int64 torch tensor holding uint32 values (for plugins' batched draws)."""
+    x = x & MASK32
+    x = x ^ (x >> 16)
+    x = (x * 0x7FEB352D) & MASK32
+    x = x ^ (x >> 15)
+    x = (x * 0x846CA68B) & MASK32
+    return x ^ (x >> 16)
+
+
+def hash4_tensor(a, b, c, d):
+    """``hash4`` elementwise on broadcastable int64 torch tensors (or ints); int64 result in [0, 2**32)."""
+    h = mix32_tensor(a + GOLDEN32)
+    h = mix32_tensor(h ^ (b & MASK32))
+    h = mix32_tensor(h ^ (c & MASK32))
+    return mix32_tensor(h ^ (d & MASK32))
+
+
+def uniform_tensor(a, b, c, d):
+    """float64 uniform in [0, 1) from ``hash4_tensor``."""
+    return hash4_tensor(a, b, c, d).to(dtype=__import__("torch").float64) / float(1 << 32)

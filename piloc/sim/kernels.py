@@ -14,11 +14,14 @@ Here the same phases are arranged for speed:
   called once per world shape, so loops over agents unroll and every
   constant folds. Small constant tables (line of sight, mark codes) live in
   Taichi fields rather than arguments, since each argument costs launch time.
-* Two kernels per step: ``advance`` (moves, target walk, pheromone deposit,
-  sensing) and ``merge_observe`` (map exchange, evaporation, time marks).
-  Evaporation waits for the pass ``merge_observe`` makes anyway; sensing
-  reads the not yet evaporated field times ``1 - lambda``, which is the same
-  float32 product the reference computes.
+* Two kernels per step: ``move`` (agent moves, target walk, trails,
+  pheromone deposit) and ``sense_merge_observe`` (sensing, map exchange,
+  evaporation, time marks). The comm strategy picks the links in between,
+  from the new positions. The second kernel gives each environment to one
+  task, so that environment's cells stay in cache from sensing to the last
+  time mark. Evaporation waits for the pass over the cells that the kernel
+  makes anyway; sensing reads the not yet evaporated field times
+  ``1 - lambda``, which is the same float32 product the reference computes.
 * Observations are updated, not rebuilt. Only a map's *seeable* cells (free
   cells and obstacles with a free 8-neighbour; nothing else can ever be in
   view) can change, so the one pass per step walks each map's list of
@@ -112,7 +115,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         mark_codes: uint8 [A+1] byte code of a cell last seen ``age`` steps
             ago, for ``age`` up to the age A at which the mark saturates.
     Returns:
-        a namespace with the kernels ``reset``, ``advance`` and ``merge_observe``.
+        a namespace with the kernels ``reset``, ``move`` and ``sense_merge_observe``.
     """
     U, G, H, N = config.n_agents, config.n_targets, config.history_length, config.map_size
     NN = N * N
@@ -126,6 +129,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     PHEROMONE_MAX = float(f32(config.pheromone_max))
     RATE = float(f32(config.time_mark_rate))
     MARK_MAX = float(f32(config.time_mark_max))
+    SHOW_PHEROMONE = bool(config.pheromone_observation)
     PLACE = hashing.PURPOSE_PLACE << 16
     WALK = hashing.PURPOSE_TARGET_WALK << 16
     MAP = hashing.PURPOSE_MAP << 16
@@ -157,11 +161,17 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     break
         return seen
 
+    # With the default rate the code is exactly min(age, 250): skip the table lookup.
+    MARKS_ARE_AGES = bool(np.array_equal(mark_codes, np.minimum(np.arange(len(mark_codes)), 250)))
+
     @ti.func
     def mark_code(seen, t) -> ti.u8:
         code = ti.u8(255)
         if seen >= 0:
-            code = mark_field[ti.min(t - seen, OLDEST_AGE)]
+            if ti.static(MARKS_ARE_AGES):
+                code = ti.u8(ti.min(t - seen, 250))
+            else:
+                code = mark_field[ti.min(t - seen, OLDEST_AGE)]
         return code
 
     @ti.kernel
@@ -370,73 +380,81 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     found_now += 1
         env_info[b, ENV_FOUND_NOW] = found_now
 
-    @ti.kernel
-    def advance(actions: ints2, mask: bytes1, stepping: ti.i32, pool: bytes1, env_info: ints2,
-                agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
-                known: bytes1, last_seen: ints1, pheromone: floats1, window: floats4,
-                grid: bytes1, state: bytes1):
-        """Phases 1-3 of a step (``stepping=1``), or only sensing after a reset (``stepping=0``)."""
-        for b in range(mask.shape[0]):
-            if mask[b] != 0:
-                if stepping:
-                    move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone, grid, state)
-                sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
-                          last_seen, pheromone, window, grid, state)
-
-    @ti.kernel
-    def merge_observe(mask: bytes1, links: bytes3, evaporate: ti.i32, env_info: ints2, seeable_cells: ints2,
-                      known: bytes1, last_seen: ints1, pheromone: floats1, grid: bytes1, state: bytes1):
-        """Phases 4-5 over each map's seeable cells: map exchange, evaporation, time marks."""
-        for b, chunk in ti.ndrange(mask.shape[0], (seeable_cells.shape[1] + CHUNK - 1) // CHUNK):
-            if mask[b] != 0:
-                t = env_info[b, ENV_T]
-                m = env_info[b, ENV_MAP]
-                link = ti.Matrix.zero(ti.i32, U, U)
-                any_link = 0
+    @ti.func
+    def merge_observe_env(b, links: ti.template(), evaporate, env_info: ti.template(), seeable_cells: ti.template(),
+                          known: ti.template(), last_seen: ti.template(), pheromone: ti.template(),
+                          grid: ti.template(), state: ti.template()):
+        """Map exchange over ``links``, evaporation and time marks, over the map's seeable cells."""
+        t = env_info[b, ENV_T]
+        m = env_info[b, ENV_MAP]
+        link = ti.Matrix.zero(ti.i32, U, U)
+        any_link = 0
+        for i in ti.static(range(U)):
+            for j in ti.static(range(U)):
+                if ti.static(i != j):
+                    link[i, j] = ti.select(links[b, i, j] != 0, 1, 0)
+                    any_link |= link[i, j]
+        evaporation = ti.f32(1.0)
+        if evaporate:
+            evaporation = ti.f32(EVAPORATION)
+        for n in range(1, 1 + seeable_cells[m, 0]):
+            cell = seeable_cells[m, n]
+            cell_seen = ti.Vector.zero(ti.i32, U)
+            for i in ti.static(range(U)):
+                cell_seen[i] = last_seen[(b * U + i) * NN + cell]
+            merged_seen = cell_seen
+            if any_link:
+                # Each agent merges the *pre-exchange* maps of the agents it hears,
+                # so read everything before writing anything.
+                cell_known = ti.Vector.zero(ti.i32, U)
                 for i in ti.static(range(U)):
+                    cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
+                for i in ti.static(range(U)):
+                    merged_known = cell_known[i]
                     for j in ti.static(range(U)):
                         if ti.static(i != j):
-                            link[i, j] = ti.select(links[b, i, j] != 0, 1, 0)
-                            any_link |= link[i, j]
-                evaporation = ti.f32(1.0)
-                if evaporate:
-                    evaporation = ti.f32(EVAPORATION)
-                first = 1 + chunk * CHUNK
-                last = ti.min(first + CHUNK, 1 + seeable_cells[m, 0])
-                for n in range(first, last):
-                    cell = seeable_cells[m, n]
-                    cell_seen = ti.Vector.zero(ti.i32, U)
-                    for i in ti.static(range(U)):
-                        cell_seen[i] = last_seen[(b * U + i) * NN + cell]
-                    merged_seen = cell_seen
-                    if any_link:
-                        # Each agent merges the *pre-exchange* maps of the agents it hears,
-                        # so read everything before writing anything.
-                        cell_known = ti.Vector.zero(ti.i32, U)
-                        for i in ti.static(range(U)):
-                            cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
-                        for i in ti.static(range(U)):
-                            merged_known = cell_known[i]
-                            for j in ti.static(range(U)):
-                                if ti.static(i != j):
-                                    if link[i, j]:
-                                        merged_known = ti.max(merged_known, cell_known[j])
-                                        merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
-                            if merged_known != cell_known[i]:
-                                known[(b * U + i) * NN + cell] = ti.u8(merged_known)
-                                grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
-                            if merged_seen[i] != cell_seen[i]:
-                                last_seen[(b * U + i) * NN + cell] = merged_seen[i]
-                    union_seen = -1
-                    for i in ti.static(range(U)):
-                        grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
-                        union_seen = ti.max(union_seen, merged_seen[i])
-                    state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
-                    value = pheromone[b * NN + cell] * evaporation
-                    pheromone[b * NN + cell] = value
-                    level = ti.min(value, ti.f32(PHEROMONE_MAX))
-                    state[b * 4 * NN + 3 * NN + cell] = ti.u8(
-                        ti.i32(ti.floor(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5)))
-                    )
+                            if link[i, j]:
+                                merged_known = ti.max(merged_known, cell_known[j])
+                                merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
+                    if merged_known != cell_known[i]:
+                        known[(b * U + i) * NN + cell] = ti.u8(merged_known)
+                        grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
+                    if merged_seen[i] != cell_seen[i]:
+                        last_seen[(b * U + i) * NN + cell] = merged_seen[i]
+            union_seen = -1
+            for i in ti.static(range(U)):
+                grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
+                union_seen = ti.max(union_seen, merged_seen[i])
+            state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
+            value = pheromone[b * NN + cell] * evaporation
+            pheromone[b * NN + cell] = value
+            if ti.static(SHOW_PHEROMONE):
+                level = ti.min(value, ti.f32(PHEROMONE_MAX))
+                # The level is never negative, so truncation is the floor.
+                state[b * 4 * NN + 3 * NN + cell] = ti.u8(
+                    ti.i32(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5))
+                )
 
-    return types.SimpleNamespace(reset=reset, advance=advance, merge_observe=merge_observe)
+    @ti.kernel
+    def move(actions: ints2, mask: bytes1, pool: bytes1, env_info: ints2, agent_ints: ints3,
+             history: ints4, targets: ints3, pheromone: floats1, grid: bytes1, state: bytes1):
+        """Phases 1-2: moves, target walk, trails, pheromone deposit."""
+        for b in range(mask.shape[0]):
+            if mask[b] != 0:
+                move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone, grid, state)
+
+    @ti.kernel
+    def sense_merge_observe(mask: bytes1, links: bytes3, stepping: ti.i32, pool: bytes1, env_info: ints2,
+                            seeable_cells: ints2, agent_ints: ints3, agent_floats: floats3, targets: ints3,
+                            known: bytes1, last_seen: ints1, pheromone: floats1, window: floats4,
+                            grid: bytes1, state: bytes1):
+        """Phases 3-5, one environment per task so its cells stay in cache from sensing
+        to the last time mark. ``stepping=0`` after a reset: no target finding, no evaporation."""
+        for b in range(mask.shape[0]):
+            if mask[b] != 0:
+                sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
+                          last_seen, pheromone, window, grid, state)
+                merge_observe_env(b, links, stepping, env_info, seeable_cells, known, last_seen,
+                                  pheromone, grid, state)
+
+    return types.SimpleNamespace(reset=reset, move=move, sense_merge_observe=sense_merge_observe)

@@ -349,9 +349,10 @@ class ReferenceWorld:
             state[b, 1] = self._mark_codes(self.last_seen[b].max(axis=0), t)
             for row, col in self.agent_pos[b]:
                 state[b, 2, row, col] = 255
-            level = np.minimum(self.pheromone[b], np.float32(c.pheromone_max))
-            codes = np.floor(level / np.float32(c.pheromone_max) * np.float32(255) + np.float32(0.5))
-            state[b, 3] = codes.astype(np.uint8)
+            if c.pheromone_observation:  # otherwise the ablation hides the field: channel 3 stays 0
+                level = np.minimum(self.pheromone[b], np.float32(c.pheromone_max))
+                codes = np.floor(level / np.float32(c.pheromone_max) * np.float32(255) + np.float32(0.5))
+                state[b, 3] = codes.astype(np.uint8)
         return {"grid": grid, "pheromone": window, "state": state}
 
     def _mark_codes(self, last_seen: np.ndarray, t: int) -> np.ndarray:

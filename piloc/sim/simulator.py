@@ -7,6 +7,8 @@ reward is and what the agents do come from the caller (``piloc.env``).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -96,6 +98,23 @@ def mark_code_table(config: WorldConfig) -> np.ndarray:
     return np.asarray([mark_code(age, config) for age in range(oldest + 1)], dtype=np.uint8)
 
 
+# Settings the kernels do not bake in; worlds differing only in these share kernels.
+_NOT_COMPILED_IN = ("max_steps", "comm_range")
+
+
+def compiled_kernels(config: WorldConfig):
+    """The kernels for ``config``'s shape, built once per process and shape."""
+    key = tuple((f.name, getattr(config, f.name)) for f in dataclasses.fields(config)
+                if f.name not in _NOT_COMPILED_IN)
+    if key not in _KERNELS:
+        sight, sight_index = pack_sight(config.view_radius)
+        _KERNELS[key] = K.build_kernels(config, sight, sight_index, mark_code_table(config))
+    return _KERNELS[key]
+
+
+_KERNELS: dict = {}
+
+
 class Simulator:
     """``B`` PILOC worlds stepped together.
 
@@ -127,7 +146,6 @@ class Simulator:
         self.batch_size = B = int(batch_size)
         U, G, N, H = config.n_agents, config.n_targets, config.map_size, config.history_length
         pool, free_cells, seeable_cells = prepare_map_pool(maps, config, map_names)
-        sight, sight_index = pack_sight(config.view_radius)
         device = self.device
 
         def tensor(array):
@@ -151,9 +169,8 @@ class Simulator:
         self.window = zeros(B, U, config.window, config.window, dtype=torch.float32)
         self.state = zeros(B, 4, N, N, dtype=torch.uint8)
         self._no_override = torch.full((B,), -1, dtype=torch.int32, device=device)
-        self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
 
-        self.kernels = K.build_kernels(config, sight, sight_index, mark_code_table(config))
+        self.kernels = compiled_kernels(config)
         # Flat views of the per-cell arrays, the layout the kernels index by hand.
         self._flat = {name: getattr(self, name).view(-1)
                       for name in ("pool", "known", "last_seen", "pheromone", "grid", "state")}
@@ -202,44 +219,41 @@ class Simulator:
         self.env_info[:, K.ENV_EPISODE] += mask.to(torch.int32)
 
     def reset(self, mask: torch.Tensor, map_override: torch.Tensor | None = None) -> None:
-        """Place agents and targets in the masked environments and sense (no finding).
+        """Place agents and targets in the masked environments; blank their observations.
 
         Args:
             mask: uint8 [B], nonzero for environments to reset.
             map_override: int32 [B] map ids, -1 to draw one from the seed.
-        Call :meth:`exchange_and_observe` (with ``evaporate=False``) next.
+        Call :meth:`sense_and_observe` with ``stepping=False`` next.
         """
         override = self._no_override if map_override is None else map_override
         f = self._flat
         self.kernels.reset(mask, override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
                            self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
                            f["pheromone"], f["grid"], f["state"])
-        self._advance(self._no_actions, mask, stepping=False)
 
-    def move_and_sense(self, actions: torch.Tensor, mask: torch.Tensor) -> None:
-        """Phases 1 to 3 of a step: moves and target walk, pheromone deposit, sensing.
+    def move(self, actions: torch.Tensor, mask: torch.Tensor) -> None:
+        """Phases 1 and 2: agent moves, target walk, trails, pheromone deposit.
 
         Args:
             actions: int32 [B, U] in 0..3 (validated by the caller).
             mask: uint8 [B], nonzero for environments that step.
         """
-        self._advance(actions, mask, stepping=True)
-
-    def _advance(self, actions: torch.Tensor, mask: torch.Tensor, stepping: bool) -> None:
         f = self._flat
-        self.kernels.advance(actions, mask, int(stepping), f["pool"], self.env_info, self.agent_ints,
-                             self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
-                             f["pheromone"], self.window, f["grid"], f["state"])
+        self.kernels.move(actions, mask, f["pool"], self.env_info, self.agent_ints, self.history,
+                          self.targets, f["pheromone"], f["grid"], f["state"])
 
-    def exchange_and_observe(self, links: torch.Tensor, mask: torch.Tensor, evaporate: bool = True) -> None:
-        """Phases 4 and 5: merge maps over ``links``, evaporate, write observations.
+    def sense_and_observe(self, links: torch.Tensor, mask: torch.Tensor, stepping: bool = True) -> None:
+        """Phases 3 to 5: sensing, map exchange over ``links``, evaporation, observations.
 
         Args:
             links: uint8 [B, U, U]; ``links[b, i, j]`` nonzero means agent i
                 receives j's pre-exchange maps this step (the diagonal is ignored).
             mask: uint8 [B], nonzero for environments to update.
-            evaporate: False right after a reset, whose field is already final.
+            stepping: False right after a reset: targets are not found and
+                the fresh pheromone field does not evaporate.
         """
         f = self._flat
-        self.kernels.merge_observe(mask, links, int(evaporate), self.env_info, self.seeable_cells,
-                                   f["known"], f["last_seen"], f["pheromone"], f["grid"], f["state"])
+        self.kernels.sense_merge_observe(mask, links, int(stepping), f["pool"], self.env_info, self.seeable_cells,
+                                         self.agent_ints, self.agent_floats, self.targets, f["known"],
+                                         f["last_seen"], f["pheromone"], self.window, f["grid"], f["state"])

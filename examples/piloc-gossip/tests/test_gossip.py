@@ -16,7 +16,7 @@ def test_gossip_is_found_through_its_entry_point():
 
 
 def test_each_agent_pushes_to_at_most_one_peer_in_range():
-    config = load_config("piloc", ["comm.name=gossip", "world.n_agents=4", "world.comm_range=60"])
+    config = load_config("piloc", ["comm=gossip", "world.n_agents=4", "world.comm_range=60"])
     env = make_env(config, batch_size=8, split="eval")
     env.reset(seed=0)
     for _ in range(20):
@@ -28,7 +28,7 @@ def test_each_agent_pushes_to_at_most_one_peer_in_range():
 
 def test_gossip_sends_fewer_messages_than_range_and_is_reproducible():
     def messages(name: str, seed: int) -> float:
-        config = load_config("piloc", [f"comm.name={name}", "world.n_agents=4", "world.comm_range=30"])
+        config = load_config("piloc", [f"comm={name}", "world.n_agents=4", "world.comm_range=30"])
         env = make_env(config, batch_size=8, split="eval")
         env.reset(seed=seed)
         generator = torch.Generator().manual_seed(0)

@@ -1,0 +1,555 @@
+"""Planning on each agent's own map: batched breadth-first search, the hybrid
+fallback and the Frontier baseline.
+
+Everything here reads the simulator's live state and never writes it:
+``known`` uint8 [B, U, N, N] (the agent's obstacle map M_o: 0 unknown,
+1 free, 2 obstacle), ``last_seen`` int32 [B, U, N, N] (-1 never),
+``history`` int32 [B, U, H, 2] (``[..., 0, :]`` is the cell now) and
+``env_info`` (step ``t``, seed, episode, map). The planners are called
+between steps: they see the state after the last sensing and map exchange,
+before the next move.
+
+One Taichi kernel does all the work, one breadth-first search per
+(environment, agent) pair that needs one, parallel over environments:
+
+* **Traversable** cells are the agent's *known free* cells, 4-connected;
+  unknown and obstacle cells are walls. The search starts at the agent's
+  cell (traversable even if its map disagreed).
+* **Neighbour order** is fixed to the action order: left, up, right, down.
+  The queue is first in, first out, so "BFS order" (the order in which
+  cells are discovered) is total and the same on every thread count.
+* **Shortest paths** are stored as each cell's *first action*, carried
+  forward from the start (the cell's BFS parent's first action; for the
+  start's neighbours, the direction to them). So the action toward a goal is
+  the first move of the BFS-tree path: among shortest paths, the one whose
+  moves come earliest in the fixed neighbour order, step by step from the
+  start. Plans are replanned by a new search from the agent's current cell
+  every step, so newly learned obstacles are always respected.
+* **Frontier**: a known-free cell with an on-grid 4-neighbour that is
+  unknown (off-grid neighbours count as walls, not as unknown). The nearest
+  frontier is the first one the search discovers; ties in distance go to BFS
+  order.
+* **Stalest cell**: the reachable known-free cell with the largest time mark
+  ``min(mark_max, rate * (t - last_seen))``, i.e. the smallest
+  ``last_seen`` up to saturation (all saturated marks tie); among ties the
+  nearest, then BFS order. The agent's own cell is never a goal.
+* **Goal done** (the rule of SPEC's hybrid mechanism, also used by the
+  Frontier baseline). A goal chosen at step ``s`` is dropped at a later call
+  at step ``t`` when: the agent stands on it (*reached*); the agent's map
+  shows it as an obstacle (*known-blocked*; cannot happen to a known-free
+  goal in a static world, kept for safety); the search from the agent does
+  not reach it (*unreachable*); or it *has been seen*: ``last_seen[goal] >
+  s``, i.e. it lay in view at a sensing after the plan was made (the
+  agent's own or one received by map exchange; ``last_seen == t`` at the
+  first call after such a sensing). The sensing of step ``s`` itself does
+  not count: a frontier goal is usually in view when it is chosen. A plan
+  also ends when its environment starts a new episode (the planner compares
+  the seed, episode and map it was made in, and ``t`` going back).
+
+Costs: a search walks only the known-free component of the agent's map and
+stops as soon as what it needs is found (the goal for a plan being
+followed, the first frontier for a new choice); the per-cell scratch is
+allocated once and cleaned by walking the previous search's queue, so
+agents that need no search cost one mask test.
+
+This module must not use ``from __future__ import annotations``: Taichi
+reads the kernel annotations as objects.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+import torch
+
+from piloc.sim import kernels as K
+
+# Tasks of the one kernel.
+TASK_HYBRID, TASK_FRONTIER, TASK_QUERY = 0, 1, 2
+
+# Columns of the per-agent plan table, int32 [B, U, PLAN_COLUMNS].
+REQUEST = 0  # query task: search for this agent when nonzero
+GOAL = 1  # goal cell, flat index row * N + col; -1 when not planning
+KIND = 2  # what the goal was: KIND_FRONTIER or KIND_STALEST
+SINCE = 3  # step t at which the goal was chosen
+SEED, EPISODE, MAP = 4, 5, 6  # the episode the goal belongs to
+ACTION = 7  # the planner's action at the last call; -1 = the policy's
+OUT = 8  # the action executed (the planner's or the policy's)
+FRONTIER = 9  # last search: nearest frontier cell, -1 none found
+STALEST = 10  # last search: stalest reachable cell (exhaustive searches only), -1 none
+GOAL_DISTANCE = 11  # last search: path length to GOAL, -1 unreachable
+PLAN_COLUMNS = 12
+KIND_FRONTIER, KIND_STALEST = 1, 2
+
+ints1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+ints2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+ints3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+ints4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
+bytes1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
+
+
+def saturation_age(config) -> int:
+    """The smallest age ``t - last_seen`` whose float32 time mark reaches ``mark_max``.
+
+    Marks grow strictly with age below it, so comparing ages capped here is
+    comparing marks.
+    """
+    rate, top = np.float32(config.time_mark_rate), np.float32(config.time_mark_max)
+    age = max(int(math.floor(float(top) / float(rate))) - 2, 0)
+    while np.float32(rate * np.float32(age)) < top:
+        age += 1
+    return age
+
+
+_KERNELS: dict = {}
+
+
+def planning_kernel(config, window: int = 1, max_repeats: int = 0, claim_range: float = -1.0,
+                    claim_radius: float = 0.0):
+    """The planning kernel specialised for one world shape and planner setting (cached).
+
+    Args:
+        config: the ``WorldConfig``.
+        window, max_repeats: the hybrid's stuck test (positions looked at,
+            repeats allowed).
+        claim_range: a goal held by another agent of the environment within
+            this many cells (Euclidean, between the agents) counts as claimed
+            when choosing a new goal; negative turns claims off.
+        claim_radius: cells within this Euclidean distance of a claimed goal
+            are claimed too.
+    Returns:
+        ``plan(task, actions, plans, env_info, history, known, last_seen, scratch)``;
+        see :class:`GridSearch` for the arguments.
+    """
+    N, U, H = config.map_size, config.n_agents, config.history_length
+    key = (N, U, H, int(window), int(max_repeats), saturation_age(config), float(claim_range), float(claim_radius))
+    if key not in _KERNELS:
+        _KERNELS[key] = _build(*key)
+    return _KERNELS[key]
+
+
+def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
+    NN = N * N
+    STRIDE = 2 * NN + 1  # per agent: NN path codes, NN queue cells, the queue length
+    CLAIMS = claim_range >= 0
+    # Integer squared distances compare exactly with the floor of a squared range.
+    RANGE_SQ = int(math.floor(min(claim_range, 4.0 * N) ** 2)) if CLAIMS else -1
+    RADIUS_SQ = int(math.floor(min(max(claim_radius, 0.0), 4.0 * N) ** 2))
+    ROWS, COLS = K.MOVE_ROWS, K.MOVE_COLS
+
+    @ti.func
+    def is_frontier(known: ti.template(), map_base, cell) -> ti.i32:
+        row, col = cell // N, cell % N
+        result = 0
+        for k in ti.static(range(4)):
+            r, c = row + ROWS[k], col + COLS[k]
+            if 0 <= r < N and 0 <= c < N:
+                if known[map_base + r * N + c] == 0:
+                    result = 1
+        return result
+
+    @ti.func
+    def is_claimed(plans: ti.template(), history: ti.template(), b, i, cell) -> ti.i32:
+        """Does another agent in range hold a goal within the claim radius of ``cell``?"""
+        claimed = 0
+        if ti.static(CLAIMS):
+            row, col = cell // N, cell % N
+            for j in range(U):
+                goal = plans[b, j, GOAL]
+                if j != i and goal >= 0:
+                    dy = history[b, j, 0, 0] - history[b, i, 0, 0]
+                    dx = history[b, j, 0, 1] - history[b, i, 0, 1]
+                    gy, gx = goal // N - row, goal % N - col
+                    if dy * dy + dx * dx <= RANGE_SQ and gy * gy + gx * gx <= RADIUS_SQ:
+                        claimed = 1
+        return claimed
+
+    @ti.func
+    def search(b, i, t, start, goal, stop_at_goal, choosing, stop_at_frontier, plans: ti.template(),
+               history: ti.template(), known: ti.template(), last_seen: ti.template(), scratch: ti.template()):
+        """One BFS from ``start`` over agent (b, i)'s known-free cells.
+
+        Leaves in ``scratch`` each discovered cell's code ``4 * distance +
+        first action`` (-1 undiscovered) and in ``plans`` FRONTIER, STALEST,
+        GOAL_DISTANCE; returns the goal's first action (-1 not reached).
+        With ``choosing``, also tracks candidates for a new goal; FRONTIER
+        and STALEST then prefer unclaimed cells (see :func:`is_claimed`).
+        """
+        pair = b * U + i
+        map_base = pair * NN
+        codes = pair * STRIDE
+        queue = codes + NN
+        # Undo the previous search's marks: cheaper than clearing the grid.
+        for k in range(scratch[queue + NN]):
+            scratch[codes + scratch[queue + k]] = -1
+        scratch[codes + start] = 0
+        scratch[queue] = start
+        head, tail = 0, 1
+        frontier, frontier_claimed = -1, -1
+        stalest, stalest_age, stalest_claimed, stalest_claimed_age = -1, -1, -1, -1
+        goal_first, goal_distance = -1, -1
+        if goal == start:
+            goal_distance = 0
+        stop = 0
+        while head < tail:
+            if stop:
+                break
+            cell = scratch[queue + head]
+            head += 1
+            code = scratch[codes + cell]
+            row, col = cell // N, cell % N
+            for k in ti.static(range(4)):
+                r, c = row + ROWS[k], col + COLS[k]
+                if 0 <= r < N and 0 <= c < N:
+                    near = r * N + c
+                    if known[map_base + near] == 1 and scratch[codes + near] < 0:
+                        first = code & 3
+                        if cell == start:
+                            first = k
+                        new_code = (code & ~3) + 4 + first
+                        scratch[codes + near] = new_code
+                        scratch[queue + tail] = near
+                        tail += 1
+                        if near == goal:
+                            goal_first, goal_distance = first, new_code >> 2
+                            if stop_at_goal:
+                                stop = 1
+                        if choosing:
+                            if frontier < 0:
+                                if is_frontier(known, map_base, near):
+                                    if is_claimed(plans, history, b, i, near):
+                                        if frontier_claimed < 0:
+                                            frontier_claimed = near
+                                    else:
+                                        frontier = near
+                                        if stop_at_frontier:
+                                            stop = 1
+                            seen = last_seen[map_base + near]
+                            age = SATURATION
+                            if seen >= 0:
+                                age = ti.min(t - seen, SATURATION)
+                            # Strictly larger: the nearest, then the first in BFS order, wins ties.
+                            if age > stalest_age or age > stalest_claimed_age:
+                                if is_claimed(plans, history, b, i, near):
+                                    if age > stalest_claimed_age:
+                                        stalest_claimed, stalest_claimed_age = near, age
+                                elif age > stalest_age:
+                                    stalest, stalest_age = near, age
+        scratch[queue + NN] = tail
+        if frontier < 0:
+            frontier = frontier_claimed
+        if stalest < 0:
+            stalest = stalest_claimed
+        plans[b, i, FRONTIER] = frontier
+        plans[b, i, STALEST] = stalest
+        plans[b, i, GOAL_DISTANCE] = goal_distance
+        return goal_first
+
+    @ti.kernel
+    def plan(task: ti.i32, actions: ints2, plans: ints3, env_info: ints2, history: ints4,
+             known: bytes1, last_seen: ints1, scratch: ints1):
+        """One planner call for every environment (see :class:`GridSearch`)."""
+        for b in range(env_info.shape[0]):
+            t = env_info[b, K.ENV_T]
+            seed, episode, m = env_info[b, K.ENV_SEED], env_info[b, K.ENV_EPISODE], env_info[b, K.ENV_MAP]
+            # First forget every plan of an earlier episode, so that claims only see live goals.
+            for i in range(U):
+                if plans[b, i, GOAL] >= 0:
+                    if (plans[b, i, SEED] != seed or plans[b, i, EPISODE] != episode
+                            or plans[b, i, MAP] != m or plans[b, i, SINCE] > t):
+                        plans[b, i, GOAL] = -1
+            # Agents in index order: a lower-indexed agent's new goal is a claim for the next.
+            for i in range(U):
+                map_base = (b * U + i) * NN
+                start = history[b, i, 0, 0] * N + history[b, i, 0, 1]
+                goal = plans[b, i, GOAL]
+                follow, choose, query = 0, 0, 0
+                if task == TASK_QUERY:
+                    if plans[b, i, REQUEST] != 0:
+                        query = 1
+                elif goal >= 0:
+                    done = 0
+                    if start == goal or known[map_base + goal] == 2:
+                        done = 1
+                    elif last_seen[map_base + goal] > plans[b, i, SINCE]:
+                        done = 1
+                    if done:
+                        plans[b, i, GOAL] = -1
+                        goal = -1
+                        # The hybrid hands back for this step; the baseline picks its next goal now.
+                        if task == TASK_FRONTIER:
+                            choose = 1
+                    else:
+                        follow = 1
+                elif task == TASK_FRONTIER:
+                    choose = 1
+                else:
+                    # The hybrid's stuck test, over the positions this episode really had.
+                    span = ti.min(WINDOW, t + 1)
+                    repeats = 0
+                    for h in range(span):
+                        if history[b, i, h, 0] == history[b, i, 0, 0] and history[b, i, h, 1] == history[b, i, 0, 1]:
+                            repeats += 1
+                    if repeats > MAX_REPEATS:
+                        choose = 1
+                action = -1
+                if query:
+                    action = search(b, i, t, start, goal, 0, 1, 0, plans, history, known, last_seen, scratch)
+                elif follow or choose:
+                    # A followed goal that turns out unreachable leaves the search exhaustive,
+                    # so the baseline can still choose from its candidates.
+                    choosing = choose
+                    if task == TASK_FRONTIER:
+                        choosing = 1
+                    action = search(b, i, t, start, goal, follow, choosing, choose, plans, history, known,
+                                    last_seen, scratch)
+                    if follow and action < 0:
+                        plans[b, i, GOAL] = -1
+                        goal = -1
+                        if task == TASK_FRONTIER:
+                            choose = 1
+                    if choose:
+                        kind = KIND_FRONTIER
+                        goal = plans[b, i, FRONTIER]
+                        if goal < 0:
+                            kind = KIND_STALEST
+                            goal = plans[b, i, STALEST]
+                        if goal >= 0:
+                            plans[b, i, GOAL] = goal
+                            plans[b, i, KIND] = kind
+                            plans[b, i, SINCE] = t
+                            plans[b, i, SEED] = seed
+                            plans[b, i, EPISODE] = episode
+                            plans[b, i, MAP] = m
+                            action = scratch[(b * U + i) * STRIDE + goal] & 3
+                            plans[b, i, GOAL_DISTANCE] = scratch[(b * U + i) * STRIDE + goal] >> 2
+                plans[b, i, ACTION] = action
+                executed = action
+                if action < 0:
+                    executed = 0
+                    if task == TASK_HYBRID:
+                        executed = actions[b, i]
+                plans[b, i, OUT] = executed
+
+    return plan
+
+
+def _flat(tensor: torch.Tensor) -> torch.Tensor:
+    if not tensor.is_contiguous():
+        raise ValueError("planning reads the simulator's state tensors as flat views; they must be contiguous")
+    return tensor.view(-1)
+
+
+class GridSearch:
+    """Batched breadth-first search on every agent's own obstacle map.
+
+    Args:
+        sim: the :class:`~piloc.sim.simulator.Simulator` whose state is read.
+        window, max_repeats, claim_range, claim_radius: kernel settings
+            (see :func:`planning_kernel`); the defaults suit plain queries.
+
+    Attributes:
+        plans: int32 [B, U, PLAN_COLUMNS], the plan table (columns above).
+        scratch: int32 [B * U * (2 N^2 + 1)] per-agent search buffers: path
+            codes ``4 * distance + first action`` (-1 undiscovered), the BFS
+            queue, its length. Allocated once.
+    """
+
+    def __init__(self, sim, window: int = 1, max_repeats: int = 0, claim_range: float = -1.0,
+                 claim_radius: float = 0.0):
+        self.sim = sim
+        config = sim.config
+        B, U, N = sim.batch_size, config.n_agents, config.map_size
+        self.shape = (B, U, N)
+        device = sim.device
+        self.kernel = planning_kernel(config, window, max_repeats, claim_range, claim_radius)
+        self.plans = torch.full((B, U, PLAN_COLUMNS), -1, dtype=torch.int32, device=device)
+        self.plans[..., REQUEST] = 0
+        self.scratch = torch.full((B * U * (2 * N * N + 1),), -1, dtype=torch.int32, device=device)
+        self.scratch.view(B * U, 2 * N * N + 1)[:, -1] = 0
+        self._known, self._last_seen = _flat(sim.known), _flat(sim.last_seen)
+        self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
+
+    def run(self, task: int, actions: torch.Tensor | None = None) -> None:
+        """Launch the kernel once for all environments.
+
+        Args:
+            task: TASK_HYBRID (agents planning follow their goal; stuck agents
+                choose one; ACTION -1 hands back and OUT is ``actions``),
+                TASK_FRONTIER (every agent follows its goal or chooses the
+                next; claims apply) or TASK_QUERY (agents with REQUEST set get
+                an exhaustive search; nothing else changes).
+            actions: int32 [B, U] contiguous, the policy's actions (TASK_HYBRID).
+        """
+        sim = self.sim
+        self.kernel(task, self._no_actions if actions is None else actions, self.plans, sim.env_info,
+                    sim.history, self._known, self._last_seen, self.scratch)
+
+    def search(self, mask: torch.Tensor | None = None, goals: torch.Tensor | None = None) -> dict:
+        """Exhaustive searches from the masked agents' cells (for tests and tools).
+
+        Args:
+            mask: bool-like [B, U], which agents to search for (default all).
+            goals: int32 [B, U, 2] goal cells (row, col), or None.
+        Returns:
+            a dict of ``distance`` int32 [B, U, N, N] (-1 unreachable or not
+            searched), ``frontier`` and ``stalest`` int32 [B, U, 2] (row, col;
+            -1 none), ``action`` int32 [B, U] (first action of a shortest path
+            to the goal; -1 unreachable, no goal, or already there) and
+            ``goal_distance`` int32 [B, U] (-1 unreachable).
+        """
+        B, U, N = self.shape
+        plans = self.plans
+        saved = plans.clone()
+        plans[..., REQUEST] = 1 if mask is None else torch.as_tensor(mask).to(torch.int32)
+        if goals is None:
+            plans[..., GOAL] = -1
+        else:
+            goals = torch.as_tensor(goals).to(torch.int32)
+            plans[..., GOAL] = torch.where(goals[..., 0] >= 0, goals[..., 0] * N + goals[..., 1], -1)
+        self.run(TASK_QUERY)
+        searched = plans[..., REQUEST] != 0
+        codes = self.scratch.view(B, U, 2 * N * N + 1)[..., : N * N].reshape(B, U, N, N)
+        distance = torch.where((codes >= 0) & searched[..., None, None], codes >> 2, -1)
+
+        def cells(column):
+            flat = torch.where(searched, plans[..., column], -1)
+            return torch.stack([torch.where(flat >= 0, flat // N, -1), torch.where(flat >= 0, flat % N, -1)], -1)
+
+        result = {
+            "distance": distance,
+            "frontier": cells(FRONTIER),
+            "stalest": cells(STALEST),
+            "action": torch.where(searched, plans[..., ACTION], -1),
+            "goal_distance": torch.where(searched, plans[..., GOAL_DISTANCE], -1),
+        }
+        plans.copy_(saved)
+        return result
+
+    def forget(self, mask: torch.Tensor) -> None:
+        """Drop the goals of every agent in the masked environments (uint8 [B])."""
+        restarted = torch.as_tensor(mask, device=self.plans.device) != 0
+        self.plans[..., GOAL].masked_fill_(restarted[:, None], -1)
+        self.plans[..., ACTION].masked_fill_(restarted[:, None], -1)
+
+    def goals(self) -> torch.Tensor:
+        """int32 [B, U, 2]: each agent's current goal (row, col), -1 when it has none."""
+        N = self.shape[2]
+        goal = self.plans[..., GOAL]
+        return torch.stack([torch.where(goal >= 0, goal // N, -1), torch.where(goal >= 0, goal % N, -1)], -1)
+
+
+class HybridPlanner:
+    """SPEC's hybrid decision mechanism, as a :class:`~piloc.plugin_api.FallbackPlanner`.
+
+    An agent is *stuck* when its current cell occurs more than
+    ``max_repeats`` times among its last ``window`` positions (its cell now
+    included; right after a reset only the positions of this episode count,
+    so a fresh start is not a repeat). A stuck agent that is not planning
+    chooses a goal on its own obstacle map: the nearest frontier, else the
+    stalest reachable known-free cell (module doc). While it has a goal it
+    takes the first action of a shortest path from its current cell, searched
+    anew every step, until the goal is done (module doc: reached,
+    known-blocked, unreachable or seen since the plan was made); at that call
+    it hands back, and the policy's action is executed. A stuck agent with
+    no reachable goal keeps the policy's action.
+
+    Args:
+        sim: the simulator whose state is read (never written).
+        window: positions looked back over, 1 to ``history_length``.
+        max_repeats: repeats of the current cell allowed in the window.
+
+    Cost per :meth:`override`: one kernel launch; agents neither stuck nor
+    planning cost a few reads of their history.
+    """
+
+    def __init__(self, sim, window: int = 10, max_repeats: int = 3):
+        history = sim.config.history_length
+        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 1 <= window <= history:
+            raise ValueError(
+                f"hybrid planner window={window!r} must be an integer from 1 to world.history_length={history} "
+                f"(the positions the simulator remembers); raise history_length or lower the window"
+            )
+        if isinstance(max_repeats, bool) or not isinstance(max_repeats, (int, np.integer)) or max_repeats < 0:
+            raise ValueError(f"hybrid planner max_repeats={max_repeats!r} must be a non-negative integer")
+        self.window, self.max_repeats = int(window), int(max_repeats)
+        self.search = GridSearch(sim, window=self.window, max_repeats=self.max_repeats)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Forget the plans of the environments whose episode restarted (uint8 [B])."""
+        self.search.forget(mask)
+
+    def override(self, actions: torch.Tensor) -> torch.Tensor:
+        """The actions to execute now.
+
+        Args:
+            actions: int32 [B, U], the policy's choice.
+        Returns:
+            int32 [B, U]: the planner's action for agents following a plan,
+            ``actions`` elsewhere (a new tensor).
+        """
+        actions = torch.as_tensor(actions).to(device=self.search.plans.device, dtype=torch.int32).contiguous()
+        self.search.run(TASK_HYBRID, actions)
+        return self.search.plans[..., OUT].clone(memory_format=torch.contiguous_format)
+
+    def active(self) -> torch.Tensor:
+        """bool [B, U]: which agents followed the planner at the last :meth:`override`."""
+        return self.search.plans[..., ACTION] >= 0
+
+    def goals(self) -> torch.Tensor:
+        """int32 [B, U, 2]: the goal (row, col) of each planning agent, -1 for the others."""
+        return self.search.goals()
+
+
+class FrontierPolicy:
+    """The Frontier baseline: nearest-frontier exploration (Yamauchi 1998), one agent per map.
+
+    Each agent plans on its *own* obstacle map (maps are shared only by the
+    environment's comm strategy). It holds a goal, the nearest frontier on
+    its map or, once no frontier is reachable, the stalest reachable cell
+    (largest time mark, nearest first), and takes the first action of a
+    shortest path to it, searched anew every step. When the goal is done
+    (reached, known-blocked, unreachable or seen since it was chosen; module
+    doc) the agent chooses the next goal in the same call.
+
+    Coordination: agents choose in index order, and a new goal avoids cells
+    *claimed* by the other agents of its environment, i.e. within
+    ``claim_radius`` of the goal of an agent within ``claim_range`` of it
+    (goals are only known to agents that can talk, as with range comm).
+    When every candidate is claimed the agent takes the nearest claimed one
+    rather than stand idle. Claims keep two agents that share a map from
+    walking to the same frontier, which is what a careful multi-robot
+    frontier implementation does (and what Yamauchi's independent robots
+    waste time on).
+
+    Args:
+        sim: the simulator whose state is read (never written).
+        claim_range: cells between agents for claims to be seen; default
+            ``comm_range`` of the world; ``math.inf`` everywhere, negative off.
+        claim_radius: cells around a claimed goal that are claimed too;
+            default the view radius (what the other agent will see from there).
+
+    Call :meth:`act` after every ``env.reset`` and ``env.step``: plans of an
+    environment that started a new episode are dropped on their own (the
+    kernel compares the seed, episode, map and step), and :meth:`reset`
+    drops them explicitly.
+    """
+
+    def __init__(self, sim, claim_range: float | None = None, claim_radius: float | None = None):
+        config = sim.config
+        self.claim_range = float(config.comm_range if claim_range is None else claim_range)
+        self.claim_radius = float(config.view_radius if claim_radius is None else claim_radius)
+        self.search = GridSearch(sim, claim_range=self.claim_range, claim_radius=self.claim_radius)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Forget the goals of the masked environments (uint8 [B])."""
+        self.search.forget(mask)
+
+    def act(self) -> torch.Tensor:
+        """int32 [B, U]: every agent's next action (0 for an agent with nowhere to go)."""
+        self.search.run(TASK_FRONTIER)
+        return self.search.plans[..., OUT].clone(memory_format=torch.contiguous_format)
+
+    def goals(self) -> torch.Tensor:
+        """int32 [B, U, 2]: each agent's goal (row, col), -1 when it has none."""
+        return self.search.goals()

@@ -1,0 +1,186 @@
+"""Trainer settings: :class:`TrainConfig` (MAPPO, curriculum, run) and :class:`NetworkConfig`.
+
+Every field is a config key (``train.<field>``, ``train.network.<field>``);
+the comment above each field says what it does and, where it matters, where
+the default comes from (CleanRL's PPO, the MAPPO reference implementation,
+or the paper).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+CRITIC_INPUTS = ("state", "state+local", "local")
+
+
+@dataclass
+class NetworkConfig:
+    """Widths of the actor-critic network (layout in :mod:`piloc.train.network`)."""
+
+    #: Side of the square patches the first convolution reads (kernel = stride).
+    #: 4 turns a 60x60 map into 15x15 features; 1 means a 3x3 stride-1 first conv.
+    patch: int = 4
+    #: Output channels of the first and second convolution of each map encoder.
+    conv_channels: tuple[int, int] = (16, 32)
+    #: Width of the FC layer applied along the channel axis of the conv features.
+    mixed_channels: int = 32
+    #: Width of the FC layer applied along the (transposed) position axis.
+    mixed_positions: int = 16
+    #: Conv channels of the pheromone-window encoder (11x11 input, no patching).
+    pheromone_channels: tuple[int, int] = (16, 16)
+    #: Position-axis FC width of the pheromone encoder.
+    pheromone_positions: int = 8
+    #: Hidden width of the actor and critic output heads (one ReLU layer each).
+    hidden: int = 128
+    #: What the critic reads. "state": the global state (CTDE, MAPPO) plus a marker
+    #: of the agent's own cell so per-agent rewards can be told apart; "state+local":
+    #: that plus the agent's own observation; "local": only the agent's own
+    #: observation (the IPPO baseline).
+    critic_input: str = "state"
+
+    def validate(self) -> "NetworkConfig":
+        if self.critic_input not in CRITIC_INPUTS:
+            raise ValueError(
+                f"train.network.critic_input={self.critic_input!r} is not known; allowed: {', '.join(CRITIC_INPUTS)}"
+            )
+        if self.patch < 1:
+            raise ValueError(f"train.network.patch={self.patch} must be at least 1")
+        for key in ("mixed_channels", "mixed_positions", "pheromone_positions", "hidden"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"train.network.{key}={getattr(self, key)} must be at least 1")
+        for key in ("conv_channels", "pheromone_channels"):
+            value = tuple(getattr(self, key))
+            if len(value) != 2 or min(value) < 1:
+                raise ValueError(f"train.network.{key}={list(value)} must be two positive channel counts")
+        return self
+
+
+@dataclass
+class TrainConfig:
+    """MAPPO training of one shared actor and one shared critic (paper 4.7 and 5.1)."""
+
+    # ------------------------------------------------------------ budget
+    #: Stop after this many environment steps (one step of one environment; each
+    #: covers ``n_agents`` agent-steps). Rounded up to whole updates.
+    total_env_steps: int = 20_000_000
+    #: Environments stepped together (the batch of the simulator).
+    num_envs: int = 32
+    #: Steps per environment per update; one update trains on num_envs * rollout_length
+    #: environment steps (times n_agents samples).
+    rollout_length: int = 64
+
+    # ------------------------------------------------------------ optimiser
+    #: Adam learning rate of the actor.
+    lr: float = 5e-4
+    #: Adam learning rate of the critic (MAPPO trains the critic with its own rate).
+    critic_lr: float = 5e-4
+    #: Adam epsilon (MAPPO's 1e-5).
+    adam_eps: float = 1e-5
+    #: Decay both learning rates linearly to 0 over total_env_steps (CleanRL's anneal_lr).
+    anneal_lr: bool = False
+    #: Passes over each rollout (PPO epochs).
+    epochs: int = 4
+    #: Minibatches per epoch; each holds whole environment steps (all agents of one
+    #: environment at one time), so the critic's state encoder runs once per state.
+    minibatches: int = 4
+    #: Gradient norm clip, applied to the actor and the critic separately.
+    max_grad_norm: float = 0.5
+
+    # ------------------------------------------------------------ PPO losses
+    #: Discount factor gamma (eq. 10).
+    gamma: float = 0.99
+    #: GAE lambda. 1.0 is the paper's estimator (eq. 14): discounted rewards to the
+    #: rollout end plus the discounted critic value there; 0.95 is MAPPO's default.
+    gae_lambda: float = 0.95
+    #: Policy ratio clip epsilon (eq. 16).
+    clip: float = 0.2
+    #: Value clip epsilon (eq. 17), in the value normaliser's units; 0 disables it.
+    value_clip: float = 0.2
+    #: Weight of the entropy bonus.
+    entropy_coef: float = 0.01
+    #: Weight of the value loss in the total loss.
+    value_coef: float = 1.0
+    #: Normalise advantages to zero mean, unit std over each rollout.
+    normalize_advantages: bool = True
+    #: Train the critic on returns normalised by running statistics (MAPPO's ValueNorm).
+    value_norm: bool = True
+    #: Decay of the value normaliser's running mean and mean square, applied once per
+    #: update (MAPPO's 0.99999 is applied per minibatch; 0.995 tracks the curriculum's
+    #: growing returns over about 200 updates).
+    value_norm_beta: float = 0.995
+
+    # ------------------------------------------------------------ curriculum (paper 5.1)
+    #: Grow the episode step limit during training; off means world.max_steps throughout.
+    curriculum: bool = True
+    #: First episode step limit.
+    curriculum_start: int = 10
+    #: Added to the limit each time it grows.
+    curriculum_increment: int = 10
+    #: Largest limit; the limit stops growing there.
+    curriculum_max: int = 260
+    #: M: the limit grows after this many consecutive finished episodes without a new
+    #: best episode return (the paper does not give M). Episode return = the sum over
+    #: agents of the episode's rewards (the team return).
+    curriculum_patience: int = 200
+    #: End training once the limit has reached curriculum_max and then gone
+    #: curriculum_patience episodes without improvement (the paper's stopping rule).
+    stop_at_curriculum_end: bool = False
+
+    # ------------------------------------------------------------ network
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+
+    # ------------------------------------------------------------ run
+    #: Seeds the network initialisation, action sampling, minibatch order and the
+    #: environments (env b starts from hashing.env_seed(seed, b)).
+    seed: int = 1
+    #: torch intra-op threads (the simulator's Taichi threads are set at its start).
+    torch_threads: int = 2
+    #: Write a checkpoint every this many updates (and always after the last one).
+    checkpoint_every: int = 10
+    #: Write a metrics.csv row and TensorBoard scalars every this many updates.
+    log_every: int = 1
+    #: Show a tqdm progress bar.
+    progress: bool = True
+
+    def validate(self) -> "TrainConfig":
+        """Raise ``ValueError`` naming the first key outside its allowed range."""
+        positive = ("total_env_steps", "num_envs", "rollout_length", "epochs", "minibatches",
+                    "curriculum_start", "curriculum_increment", "curriculum_max", "curriculum_patience",
+                    "torch_threads", "checkpoint_every", "log_every")
+        for key in positive:
+            value = getattr(self, key)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"train.{key}={value!r} must be a positive integer")
+        batch = self.num_envs * self.rollout_length
+        if self.minibatches > batch:
+            raise ValueError(
+                f"train.minibatches={self.minibatches} is more than the {batch} environment steps of a rollout "
+                "(num_envs * rollout_length)"
+            )
+        for key in ("gamma", "gae_lambda"):
+            if not 0.0 <= getattr(self, key) <= 1.0:
+                raise ValueError(f"train.{key}={getattr(self, key)} must lie in [0, 1]")
+        for key in ("lr", "critic_lr", "adam_eps", "clip", "max_grad_norm"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"train.{key}={getattr(self, key)} must be positive")
+        for key in ("value_clip", "entropy_coef", "value_coef"):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"train.{key}={getattr(self, key)} must be 0 or more")
+        if not 0.0 <= self.value_norm_beta < 1.0:
+            raise ValueError(f"train.value_norm_beta={self.value_norm_beta} must lie in [0, 1)")
+        if self.curriculum_start > self.curriculum_max:
+            raise ValueError(
+                f"train.curriculum_start={self.curriculum_start} is above train.curriculum_max={self.curriculum_max}"
+            )
+        self.network.validate()
+        return self
+
+    @property
+    def steps_per_update(self) -> int:
+        """Environment steps in one rollout."""
+        return self.num_envs * self.rollout_length
+
+    @property
+    def total_updates(self) -> int:
+        """Updates needed to reach total_env_steps."""
+        return -(-self.total_env_steps // self.steps_per_update)

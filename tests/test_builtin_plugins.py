@@ -1,0 +1,167 @@
+"""Every built-in comm strategy and reward term does what its docstring says."""
+
+import numpy as np
+import pytest
+import torch
+
+from piloc.build import make_env
+from piloc.config import load_config
+from piloc.env import spec_reward
+from piloc_plugins.comm import ComponentComm, GlobalComm, NoComm, RangeComm, connected_components
+from piloc_plugins.rewards import (Collision, CollisionParams, Exploration, ExplorationParams, Pheromone,
+                                   PheromoneParams, Reexploration, ReexplorationParams, TargetFound,
+                                   TargetFoundParams)
+
+# Three agents in a row: 0-1 and 1-2 are 6 cells apart, 0-2 are 12.
+CHAIN = torch.tensor([[[10, 10], [10, 16], [10, 22]]], dtype=torch.int32)
+STEP = torch.zeros(1, dtype=torch.int32)
+
+
+def test_none_links_nobody():
+    assert NoComm().links(CHAIN, STEP).sum() == 0
+
+
+def test_range_links_only_agents_within_range_in_both_directions():
+    links = RangeComm(10.0).links(CHAIN, STEP)[0]
+    assert links.tolist() == [[0, 1, 0], [1, 0, 1], [0, 1, 0]]
+
+
+def test_component_links_every_pair_of_a_connected_group():
+    links = ComponentComm(10.0).links(CHAIN, STEP)[0]
+    assert links.tolist() == [[0, 1, 1], [1, 0, 1], [1, 1, 0]]
+
+
+def test_component_keeps_separate_groups_apart():
+    apart = torch.tensor([[[0, 0], [0, 5], [40, 40], [40, 45]]], dtype=torch.int32)
+    links = ComponentComm(10.0).links(apart, STEP)[0]
+    assert links.tolist() == [[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0]]
+
+
+def test_connected_components_of_a_long_chain():
+    u = 9
+    adjacency = torch.zeros((1, u, u), dtype=torch.bool)
+    for i in range(u - 1):
+        adjacency[0, i, i + 1] = adjacency[0, i + 1, i] = True
+    closure = connected_components(adjacency)[0]
+    assert closure.sum() == u * (u - 1)
+
+
+def test_global_links_everyone_at_any_distance():
+    links = GlobalComm().links(CHAIN, STEP)[0]
+    assert links.tolist() == [[0, 1, 1], [1, 0, 1], [1, 1, 0]]
+
+
+def lossy_env(drop: float, seed: int = 0):
+    config = load_config("piloc", ["comm=lossy", f"comm.params.drop_probability={drop}",
+                                   f"comm.params.seed={seed}", "world.comm_range=100", "world.n_agents=4"])
+    env = make_env(config, batch_size=64, split="eval")
+    env.reset(seed=3)
+    return env
+
+
+def test_lossy_drops_links_at_the_configured_rate_symmetrically():
+    env = lossy_env(0.3)
+    kept = []
+    for t in range(10):
+        env.sim.env_info[:, 3] = t
+        links = env.comm.links(env.sim.positions, env.sim.step_count)
+        assert torch.equal(links, links.transpose(1, 2))
+        kept.append(links.sum().item() / (64 * 12))
+    assert abs(np.mean(kept) - 0.7) < 0.03
+
+
+def test_lossy_is_reproducible_and_its_seed_changes_the_pattern():
+    first = lossy_env(0.5, seed=0)
+    again = lossy_env(0.5, seed=0)
+    other = lossy_env(0.5, seed=1)
+    pattern = lambda env: env.comm.links(env.sim.positions, env.sim.step_count)  # noqa: E731
+    assert torch.equal(pattern(first), pattern(again))
+    assert not torch.equal(pattern(first), pattern(other))
+
+
+@pytest.mark.parametrize("drop,expected_fraction", [(0.0, 1.0), (1.0, 0.0)])
+def test_lossy_extremes_keep_all_or_no_links(drop, expected_fraction):
+    env = lossy_env(drop)
+    links = env.comm.links(env.sim.positions, env.sim.step_count)
+    assert links.sum().item() == expected_fraction * 64 * 12
+
+
+def test_lossy_rejects_a_probability_outside_0_to_1():
+    with pytest.raises(ValueError, match=r"drop_probability=1.5 must lie in 0..1"):
+        lossy_env(1.5)
+
+
+def test_global_comm_gives_every_agent_the_union_of_maps():
+    env = make_env(load_config("piloc", ["comm=global", "world.n_agents=3"]), batch_size=4, split="eval")
+    env.reset(seed=0)
+    for _ in range(15):
+        env.step(torch.randint(0, 4, (4, 3)))
+    known = env.sim.known
+    assert torch.equal(known[:, 0], known[:, 1]) and torch.equal(known[:, 1], known[:, 2])
+
+
+def test_no_comm_keeps_maps_apart():
+    env = make_env(load_config("piloc-com", ["world.n_agents=2"]), batch_size=4, split="eval")
+    env.reset(seed=0)
+    for _ in range(15):
+        env.step(torch.randint(0, 4, (4, 2)))
+    assert not torch.equal(env.sim.known[:, 0], env.sim.known[:, 1])
+
+
+def test_messages_and_bytes_count_links_at_a_full_map_each():
+    env = make_env(load_config("piloc", ["comm=global", "world.n_agents=3"]), batch_size=2, split="eval")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(torch.zeros((2, 3), dtype=torch.int64))
+    assert info["messages"].tolist() == [6.0, 6.0]
+    assert info["bytes"].tolist() == [6.0 * 5 * 60 * 60] * 2
+
+
+QUANTITIES = {
+    "newly_revealed": torch.tensor([[3, 0]], dtype=torch.int32),
+    "found_by_agent": torch.tensor([[0, 2]], dtype=torch.int32),
+    "reexplore_sum": torch.tensor([[150.0, 80.0]]),
+    "collided": torch.tensor([[1, 0]], dtype=torch.int32),
+    "pheromone_sum": torch.tensor([[2.0, 0.0]]),
+    "pheromone_sum_before": torch.tensor([[4.0, 0.0]]),
+}
+
+
+def test_exploration_pays_half_per_revealed_cell():
+    assert Exploration(ExplorationParams())(QUANTITIES).tolist() == [[1.5, 0.0]]
+
+
+def test_reexploration_pays_the_view_sum_or_the_found_value():
+    value = Reexploration(ReexplorationParams())(QUANTITIES)
+    assert torch.allclose(value, torch.tensor([[0.01 * 150 - 1, 0.1]]))
+
+
+def test_collision_costs_three():
+    assert Collision(CollisionParams())(QUANTITIES).tolist() == [[-3.0, 0.0]]
+
+
+def test_pheromone_rewards_less_pheromone_and_guards_a_zero_window():
+    value = Pheromone(PheromoneParams())(QUANTITIES)
+    assert torch.allclose(value, torch.tensor([[0.1 * (4 - 2) / 4 + 0.1 * (4 - 2), 0.0]]))
+
+
+def test_target_found_is_zero_by_default_and_pays_its_bonus():
+    assert TargetFound(TargetFoundParams())(QUANTITIES).tolist() == [[0.0, 0.0]]
+    assert TargetFound(TargetFoundParams(bonus=2.0))(QUANTITIES).tolist() == [[0.0, 4.0]]
+
+
+def test_the_paper_reward_config_equals_spec_reward():
+    env = make_env(load_config("piloc"), batch_size=4, split="eval")
+    env.reset(seed=1)
+    for _ in range(30):
+        _, reward, _, _, _ = env.step(torch.randint(0, 4, (4, 2)))
+        assert torch.allclose(reward, spec_reward(env.sim.quantities()), atol=1e-6)
+
+
+def test_the_pheromone_ablation_hides_the_window_and_the_field():
+    env = make_env(load_config("piloc-ph"), batch_size=2, split="eval")
+    obs = env.reset(seed=0)
+    for _ in range(10):
+        obs, _, _, _, _ = env.step(torch.randint(0, 4, (2, 2)))
+    assert "pheromone" not in obs
+    assert obs["state"][:, 3].sum() == 0
+    assert env.sim.pheromone.sum() > 0  # still simulated, just not shown
