@@ -1,0 +1,88 @@
+"""The code in the docs runs as written."""
+
+import re
+import types
+from pathlib import Path
+
+import pytest
+import torch
+
+from piloc import plugin_manager
+from piloc.build import make_env
+from piloc.config import load_config
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+
+
+def python_blocks(page: str) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", (DOCS / page).read_text(), flags=re.S)
+
+
+def yaml_blocks(page: str) -> list[str]:
+    return re.findall(r"```yaml\n(.*?)```", (DOCS / page).read_text(), flags=re.S)
+
+
+@pytest.fixture
+def plugin_modules_from_the_how_to():
+    """The how-to's three plugin examples, each run as a module and registered as a plugin."""
+    blocks = python_blocks("how-to/plugins.md")
+    names = []
+    for index, source in enumerate(blocks[:3]):
+        module = types.ModuleType(f"how_to_plugin_{index}")
+        exec(compile(source, f"docs/how-to/plugins.md block {index}", "exec"), module.__dict__)
+        plugin_manager.plugin_manager().register(module, name=module.__name__)
+        names.append(module.__name__)
+    plugin_manager.registry.cache_clear()
+    yield blocks
+    for name in names:
+        plugin_manager.plugin_manager().unregister(name=name)
+    plugin_manager.registry.cache_clear()
+
+
+def test_the_plugin_how_to_examples_register_and_run(plugin_modules_from_the_how_to, tmp_path):
+    blocks = plugin_modules_from_the_how_to
+    assert "nearest" in plugin_manager.registry("comm")
+    assert "stay_penalty" in plugin_manager.registry("reward")
+    assert "back-off" in plugin_manager.registry("fallback")
+
+    # The reward snippet, as an experiment's rewards block.
+    rewards_yaml = yaml_blocks("how-to/plugins.md")[0]
+    path = tmp_path / "experiment.yaml"
+    path.write_text("defaults:\n  - comm: nearest\n  - fallback: back-off\n" + rewards_yaml)
+    env = make_env(load_config(str(path), ["world.n_agents=3"]), batch_size=4, split="eval")
+    env.reset(seed=0)
+    for _ in range(10):
+        _, reward, _, _, info = env.step(torch.randint(0, 4, (4, 3)))
+        assert reward.shape == (4, 3) and (reward <= 0).all()
+        assert (env.comm.links(env.sim.positions, env.sim.step_count).sum(dim=2) <= 1).all()
+
+    # The "Testing it" block, run as the test it is.
+    namespace = {}
+    exec(compile(blocks[3], "docs/how-to/plugins.md testing block", "exec"), namespace)
+    namespace["test_nearest_links_at_most_one_agent"]()
+
+
+def test_the_environment_page_examples_run():
+    blocks = python_blocks("explanation/environment.md")
+    namespace = {}
+    for index, source in enumerate(blocks):
+        source = source.replace('load_movingai("arena.map", size=60)', "None")  # no such file here
+        exec(compile(source, f"docs/explanation/environment.md block {index}", "exec"), namespace)
+    assert namespace["obs"]["grid"].shape == (64, 2, 3, 60, 60)
+
+
+def test_the_readme_python_example_runs():
+    source = re.findall(r"```python\n(.*?)```", (DOCS.parent / "README.md").read_text(), flags=re.S)[0]
+    namespace = {}
+    exec(compile(source, "README.md", "exec"), namespace)
+    assert namespace["reward"].shape == (256, 3)
+
+
+def test_the_config_how_to_commands_resolve(tmp_path, capsys):
+    from piloc.cli import main
+
+    variant = yaml_blocks("how-to/configs.md")[1]
+    path = tmp_path / "piloc-component.yaml"
+    path.write_text(variant)
+    assert main(["config", "show", str(path)]) == 0
+    assert "name: component" in capsys.readouterr().out
