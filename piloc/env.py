@@ -223,7 +223,7 @@ class PilocEnv:
             ids = done.nonzero().squeeze(1)
             info["final"] = {
                 "env_ids": ids,
-                "observation": {key: value[ids].clone() for key, value in self.observation.items()},
+                "observation": {key: value.index_select(0, ids) for key, value in self.observation.items()},
                 "episode_return": self.episode_return[ids].clone(),
                 "episode_length": sim.step_count[ids].clone(),
                 "targets_found": found[ids].clone(),

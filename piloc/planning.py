@@ -62,10 +62,22 @@ import numpy as np
 import taichi as ti
 import torch
 
+from piloc.plugin_api import FallbackPlanner
 from piloc.sim import kernels as K
 
 # Tasks of the one kernel.
 TASK_HYBRID, TASK_FRONTIER, TASK_QUERY = 0, 1, 2
+
+# The kernel's runtime settings: the first SETTINGS int32 of the workspace
+# (each kernel argument costs launch time, so they share the scratch buffer).
+TASK = 0  # one of the tasks above
+WINDOW = 1  # hybrid: positions looked back over
+MAX_REPEATS = 2  # hybrid: repeats of the current cell allowed in the window
+CLAIM_RANGE_SQ = 3  # squared cells between agents for a goal to be a claim; -1 claims off
+CLAIM_RADIUS_SQ = 4  # squared cells around a claimed goal that are claimed
+EXPLORED = 5  # 1: a frontier goal is done once it no longer borders unknown (goal_done="explored")
+SETTINGS = 6
+GOAL_DONE_RULES = ("seen", "explored")
 
 # Columns of the per-agent plan table, int32 [B, U, PLAN_COLUMNS].
 REQUEST = 0  # query task: search for this agent when nonzero
@@ -74,7 +86,7 @@ KIND = 2  # what the goal was: KIND_FRONTIER or KIND_STALEST
 SINCE = 3  # step t at which the goal was chosen
 SEED, EPISODE, MAP = 4, 5, 6  # the episode the goal belongs to
 ACTION = 7  # the planner's action at the last call; -1 = the policy's
-OUT = 8  # the action executed (the planner's or the policy's)
+OUT = 8  # in: the policy's action (hybrid); out: the action to execute
 FRONTIER = 9  # last search: nearest frontier cell, -1 none found
 STALEST = 10  # last search: stalest reachable cell (exhaustive searches only), -1 none
 GOAL_DISTANCE = 11  # last search: path length to GOAL, -1 unreachable
@@ -104,11 +116,25 @@ def saturation_age(config) -> int:
 _KERNELS: dict = {}
 
 
-def planning_kernel(config, window: int = 1, max_repeats: int = 0, claim_range: float = -1.0,
-                    claim_radius: float = 0.0):
-    """The planning kernel specialised for one world shape and planner setting (cached).
+def planning_kernel(config):
+    """The planning kernel specialised for one world shape (cached per shape).
+
+    Returns:
+        ``plan(plans, env_info, history, known, last_seen, workspace)``;
+        see :class:`GridSearch`.
+    """
+    key = (config.map_size, config.n_agents, saturation_age(config))
+    if key not in _KERNELS:
+        _KERNELS[key] = _build(*key)
+    return _KERNELS[key]
+
+
+def planning_settings(task: int, config, window: int = 10, max_repeats: int = 3, claim_range: float = -1.0,
+                      claim_radius: float = 0.0, goal_done: str = "seen") -> torch.Tensor:
+    """int32 [SETTINGS]: the kernel's runtime settings.
 
     Args:
+        task: TASK_HYBRID, TASK_FRONTIER or TASK_QUERY.
         config: the ``WorldConfig``.
         window, max_repeats: the hybrid's stuck test (positions looked at,
             repeats allowed).
@@ -117,24 +143,31 @@ def planning_kernel(config, window: int = 1, max_repeats: int = 0, claim_range: 
             when choosing a new goal; negative turns claims off.
         claim_radius: cells within this Euclidean distance of a claimed goal
             are claimed too.
-    Returns:
-        ``plan(task, actions, plans, env_info, history, known, last_seen, scratch)``;
-        see :class:`GridSearch` for the arguments.
+        goal_done: ``"seen"`` (module doc) or ``"explored"``: a frontier goal
+            is done once it no longer borders an unknown cell, instead of once
+            seen; stalest goals are done when seen either way.
     """
-    N, U, H = config.map_size, config.n_agents, config.history_length
-    key = (N, U, H, int(window), int(max_repeats), saturation_age(config), float(claim_range), float(claim_radius))
-    if key not in _KERNELS:
-        _KERNELS[key] = _build(*key)
-    return _KERNELS[key]
+    if goal_done not in GOAL_DONE_RULES:
+        raise ValueError(f"goal_done={goal_done!r} is not known; allowed: {', '.join(map(repr, GOAL_DONE_RULES))}")
+    N = config.map_size
+    # Integer squared distances compare exactly with the floor of a squared range;
+    # anything beyond the grid's diagonal is everywhere.
+    def squared(cells):
+        return int(math.floor(min(max(float(cells), 0.0), 2.0 * N) ** 2))
+
+    values = [0] * SETTINGS
+    values[TASK] = task
+    values[WINDOW] = min(int(window), config.history_length)
+    values[MAX_REPEATS] = int(max_repeats)
+    values[CLAIM_RANGE_SQ] = squared(claim_range) if claim_range >= 0 else -1
+    values[CLAIM_RADIUS_SQ] = squared(claim_radius)
+    values[EXPLORED] = int(goal_done == "explored")
+    return torch.tensor(values, dtype=torch.int32)
 
 
-def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
+def _build(N, U, SATURATION):
     NN = N * N
     STRIDE = 2 * NN + 1  # per agent: NN path codes, NN queue cells, the queue length
-    CLAIMS = claim_range >= 0
-    # Integer squared distances compare exactly with the floor of a squared range.
-    RANGE_SQ = int(math.floor(min(claim_range, 4.0 * N) ** 2)) if CLAIMS else -1
-    RADIUS_SQ = int(math.floor(min(max(claim_radius, 0.0), 4.0 * N) ** 2))
     ROWS, COLS = K.MOVE_ROWS, K.MOVE_COLS
 
     @ti.func
@@ -149,10 +182,11 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
         return result
 
     @ti.func
-    def is_claimed(plans: ti.template(), history: ti.template(), b, i, cell) -> ti.i32:
+    def is_claimed(workspace: ti.template(), plans: ti.template(), history: ti.template(), b, i, cell) -> ti.i32:
         """Does another agent in range hold a goal within the claim radius of ``cell``?"""
         claimed = 0
-        if ti.static(CLAIMS):
+        range_sq, radius_sq = workspace[CLAIM_RANGE_SQ], workspace[CLAIM_RADIUS_SQ]
+        if range_sq >= 0:
             row, col = cell // N, cell % N
             for j in range(U):
                 goal = plans[b, j, GOAL]
@@ -160,16 +194,16 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
                     dy = history[b, j, 0, 0] - history[b, i, 0, 0]
                     dx = history[b, j, 0, 1] - history[b, i, 0, 1]
                     gy, gx = goal // N - row, goal % N - col
-                    if dy * dy + dx * dx <= RANGE_SQ and gy * gy + gx * gx <= RADIUS_SQ:
+                    if dy * dy + dx * dx <= range_sq and gy * gy + gx * gx <= radius_sq:
                         claimed = 1
         return claimed
 
     @ti.func
     def search(b, i, t, start, goal, stop_at_goal, choosing, stop_at_frontier, plans: ti.template(),
-               history: ti.template(), known: ti.template(), last_seen: ti.template(), scratch: ti.template()):
+               history: ti.template(), known: ti.template(), last_seen: ti.template(), workspace: ti.template()):
         """One BFS from ``start`` over agent (b, i)'s known-free cells.
 
-        Leaves in ``scratch`` each discovered cell's code ``4 * distance +
+        Leaves in ``workspace`` each discovered cell's code ``4 * distance +
         first action`` (-1 undiscovered) and in ``plans`` FRONTIER, STALEST,
         GOAL_DISTANCE; returns the goal's first action (-1 not reached).
         With ``choosing``, also tracks candidates for a new goal; FRONTIER
@@ -177,13 +211,13 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
         """
         pair = b * U + i
         map_base = pair * NN
-        codes = pair * STRIDE
+        codes = SETTINGS + pair * STRIDE
         queue = codes + NN
         # Undo the previous search's marks: cheaper than clearing the grid.
-        for k in range(scratch[queue + NN]):
-            scratch[codes + scratch[queue + k]] = -1
-        scratch[codes + start] = 0
-        scratch[queue] = start
+        for k in range(workspace[queue + NN]):
+            workspace[codes + workspace[queue + k]] = -1
+        workspace[codes + start] = 0
+        workspace[queue] = start
         head, tail = 0, 1
         frontier, frontier_claimed = -1, -1
         stalest, stalest_age, stalest_claimed, stalest_claimed_age = -1, -1, -1, -1
@@ -194,21 +228,21 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
         while head < tail:
             if stop:
                 break
-            cell = scratch[queue + head]
+            cell = workspace[queue + head]
             head += 1
-            code = scratch[codes + cell]
+            code = workspace[codes + cell]
             row, col = cell // N, cell % N
             for k in ti.static(range(4)):
                 r, c = row + ROWS[k], col + COLS[k]
                 if 0 <= r < N and 0 <= c < N:
                     near = r * N + c
-                    if known[map_base + near] == 1 and scratch[codes + near] < 0:
+                    if known[map_base + near] == 1 and workspace[codes + near] < 0:
                         first = code & 3
                         if cell == start:
                             first = k
                         new_code = (code & ~3) + 4 + first
-                        scratch[codes + near] = new_code
-                        scratch[queue + tail] = near
+                        workspace[codes + near] = new_code
+                        workspace[queue + tail] = near
                         tail += 1
                         if near == goal:
                             goal_first, goal_distance = first, new_code >> 2
@@ -217,7 +251,7 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
                         if choosing:
                             if frontier < 0:
                                 if is_frontier(known, map_base, near):
-                                    if is_claimed(plans, history, b, i, near):
+                                    if is_claimed(workspace, plans, history, b, i, near):
                                         if frontier_claimed < 0:
                                             frontier_claimed = near
                                     else:
@@ -230,12 +264,12 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
                                 age = ti.min(t - seen, SATURATION)
                             # Strictly larger: the nearest, then the first in BFS order, wins ties.
                             if age > stalest_age or age > stalest_claimed_age:
-                                if is_claimed(plans, history, b, i, near):
+                                if is_claimed(workspace, plans, history, b, i, near):
                                     if age > stalest_claimed_age:
                                         stalest_claimed, stalest_claimed_age = near, age
                                 elif age > stalest_age:
                                     stalest, stalest_age = near, age
-        scratch[queue + NN] = tail
+        workspace[queue + NN] = tail
         if frontier < 0:
             frontier = frontier_claimed
         if stalest < 0:
@@ -246,15 +280,15 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
         return goal_first
 
     @ti.kernel
-    def plan(task: ti.i32, actions: ints2, plans: ints3, env_info: ints2, history: ints4,
-             known: bytes1, last_seen: ints1, scratch: ints1):
+    def plan(plans: ints3, env_info: ints2, history: ints4, known: bytes1, last_seen: ints1, workspace: ints1):
         """One planner call for every environment (see :class:`GridSearch`)."""
         for b in range(env_info.shape[0]):
+            task = workspace[TASK]
             t = env_info[b, K.ENV_T]
             seed, episode, m = env_info[b, K.ENV_SEED], env_info[b, K.ENV_EPISODE], env_info[b, K.ENV_MAP]
             # First forget every plan of an earlier episode, so that claims only see live goals.
             for i in range(U):
-                if plans[b, i, GOAL] >= 0:
+                if task != TASK_QUERY and plans[b, i, GOAL] >= 0:
                     if (plans[b, i, SEED] != seed or plans[b, i, EPISODE] != episode
                             or plans[b, i, MAP] != m or plans[b, i, SINCE] > t):
                         plans[b, i, GOAL] = -1
@@ -271,6 +305,9 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
                     done = 0
                     if start == goal or known[map_base + goal] == 2:
                         done = 1
+                    elif workspace[EXPLORED] != 0 and plans[b, i, KIND] == KIND_FRONTIER:
+                        if is_frontier(known, map_base, goal) == 0:
+                            done = 1
                     elif last_seen[map_base + goal] > plans[b, i, SINCE]:
                         done = 1
                     if done:
@@ -285,51 +322,46 @@ def _build(N, U, H, WINDOW, MAX_REPEATS, SATURATION, claim_range, claim_radius):
                     choose = 1
                 else:
                     # The hybrid's stuck test, over the positions this episode really had.
-                    span = ti.min(WINDOW, t + 1)
+                    span = ti.min(workspace[WINDOW], t + 1)
                     repeats = 0
                     for h in range(span):
                         if history[b, i, h, 0] == history[b, i, 0, 0] and history[b, i, h, 1] == history[b, i, 0, 1]:
                             repeats += 1
-                    if repeats > MAX_REPEATS:
+                    if repeats > workspace[MAX_REPEATS]:
                         choose = 1
                 action = -1
                 if query:
-                    action = search(b, i, t, start, goal, 0, 1, 0, plans, history, known, last_seen, scratch)
-                elif follow or choose:
-                    # A followed goal that turns out unreachable leaves the search exhaustive,
-                    # so the baseline can still choose from its candidates.
-                    choosing = choose
-                    if task == TASK_FRONTIER:
-                        choosing = 1
-                    action = search(b, i, t, start, goal, follow, choosing, choose, plans, history, known,
-                                    last_seen, scratch)
-                    if follow and action < 0:
+                    action = search(b, i, t, start, goal, 0, 1, 0, plans, history, known, last_seen, workspace)
+                if follow:
+                    # Known-free cells stay known-free, so a goal reachable once stays reachable;
+                    # the unreachable case is kept for safety and costs a second search.
+                    action = search(b, i, t, start, goal, 1, 0, 0, plans, history, known, last_seen, workspace)
+                    if action < 0:
                         plans[b, i, GOAL] = -1
-                        goal = -1
                         if task == TASK_FRONTIER:
                             choose = 1
-                    if choose:
-                        kind = KIND_FRONTIER
-                        goal = plans[b, i, FRONTIER]
-                        if goal < 0:
-                            kind = KIND_STALEST
-                            goal = plans[b, i, STALEST]
-                        if goal >= 0:
-                            plans[b, i, GOAL] = goal
-                            plans[b, i, KIND] = kind
-                            plans[b, i, SINCE] = t
-                            plans[b, i, SEED] = seed
-                            plans[b, i, EPISODE] = episode
-                            plans[b, i, MAP] = m
-                            action = scratch[(b * U + i) * STRIDE + goal] & 3
-                            plans[b, i, GOAL_DISTANCE] = scratch[(b * U + i) * STRIDE + goal] >> 2
+                if choose:
+                    search(b, i, t, start, -1, 0, 1, 1, plans, history, known, last_seen, workspace)
+                    kind = KIND_FRONTIER
+                    goal = plans[b, i, FRONTIER]
+                    if goal < 0:
+                        kind = KIND_STALEST
+                        goal = plans[b, i, STALEST]
+                    if goal >= 0:
+                        plans[b, i, GOAL] = goal
+                        plans[b, i, KIND] = kind
+                        plans[b, i, SINCE] = t
+                        plans[b, i, SEED] = seed
+                        plans[b, i, EPISODE] = episode
+                        plans[b, i, MAP] = m
+                        code = workspace[SETTINGS + (b * U + i) * STRIDE + goal]
+                        action = code & 3
+                        plans[b, i, GOAL_DISTANCE] = code >> 2
                 plans[b, i, ACTION] = action
-                executed = action
-                if action < 0:
-                    executed = 0
-                    if task == TASK_HYBRID:
-                        executed = actions[b, i]
-                plans[b, i, OUT] = executed
+                if action >= 0:
+                    plans[b, i, OUT] = action
+                elif task != TASK_HYBRID:
+                    plans[b, i, OUT] = 0
 
     return plan
 
@@ -345,45 +377,56 @@ class GridSearch:
 
     Args:
         sim: the :class:`~piloc.sim.simulator.Simulator` whose state is read.
-        window, max_repeats, claim_range, claim_radius: kernel settings
-            (see :func:`planning_kernel`); the defaults suit plain queries.
+        window, max_repeats, claim_range, claim_radius, goal_done: runtime
+            settings (see :func:`planning_settings`).
 
     Attributes:
         plans: int32 [B, U, PLAN_COLUMNS], the plan table (columns above).
-        scratch: int32 [B * U * (2 N^2 + 1)] per-agent search buffers: path
-            codes ``4 * distance + first action`` (-1 undiscovered), the BFS
-            queue, its length. Allocated once.
+        workspace: int32 [SETTINGS + B * U * (2 N^2 + 1)], allocated once: the
+            settings of the current call, then per agent the search buffers:
+            path codes ``4 * distance + first action`` (-1 undiscovered), the
+            BFS queue, its length.
     """
 
-    def __init__(self, sim, window: int = 1, max_repeats: int = 0, claim_range: float = -1.0,
-                 claim_radius: float = 0.0):
+    def __init__(self, sim, window: int = 10, max_repeats: int = 3, claim_range: float = -1.0,
+                 claim_radius: float = 0.0, goal_done: str = "seen"):
         self.sim = sim
         config = sim.config
         B, U, N = sim.batch_size, config.n_agents, config.map_size
         self.shape = (B, U, N)
         device = sim.device
-        self.kernel = planning_kernel(config, window, max_repeats, claim_range, claim_radius)
+        self.kernel = planning_kernel(config)
+        self.settings = {
+            task: planning_settings(task, config, window, max_repeats, claim_range, claim_radius, goal_done).to(device)
+            for task in (TASK_HYBRID, TASK_FRONTIER, TASK_QUERY)
+        }
         self.plans = torch.full((B, U, PLAN_COLUMNS), -1, dtype=torch.int32, device=device)
         self.plans[..., REQUEST] = 0
-        self.scratch = torch.full((B * U * (2 * N * N + 1),), -1, dtype=torch.int32, device=device)
-        self.scratch.view(B * U, 2 * N * N + 1)[:, -1] = 0
+        self.workspace = torch.full((SETTINGS + B * U * (2 * N * N + 1),), -1, dtype=torch.int32, device=device)
+        self._searches()[..., -1] = 0  # no previous search to undo
         self._known, self._last_seen = _flat(sim.known), _flat(sim.last_seen)
-        self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
+
+    def _searches(self) -> torch.Tensor:
+        B, U, N = self.shape
+        return self.workspace[SETTINGS:].view(B, U, 2 * N * N + 1)
 
     def run(self, task: int, actions: torch.Tensor | None = None) -> None:
         """Launch the kernel once for all environments.
 
         Args:
             task: TASK_HYBRID (agents planning follow their goal; stuck agents
-                choose one; ACTION -1 hands back and OUT is ``actions``),
+                choose one; ACTION -1 hands back and OUT keeps ``actions``),
                 TASK_FRONTIER (every agent follows its goal or chooses the
-                next; claims apply) or TASK_QUERY (agents with REQUEST set get
-                an exhaustive search; nothing else changes).
-            actions: int32 [B, U] contiguous, the policy's actions (TASK_HYBRID).
+                next; claims apply; OUT 0 for an agent with nowhere to go) or
+                TASK_QUERY (agents with REQUEST set get an exhaustive search;
+                nothing else changes).
+            actions: int32 [B, U], the policy's actions (TASK_HYBRID).
         """
         sim = self.sim
-        self.kernel(task, self._no_actions if actions is None else actions, self.plans, sim.env_info,
-                    sim.history, self._known, self._last_seen, self.scratch)
+        self.workspace[:SETTINGS] = self.settings[task]
+        if actions is not None:
+            self.plans[..., OUT] = actions
+        self.kernel(self.plans, sim.env_info, sim.history, self._known, self._last_seen, self.workspace)
 
     def search(self, mask: torch.Tensor | None = None, goals: torch.Tensor | None = None) -> dict:
         """Exhaustive searches from the masked agents' cells (for tests and tools).
@@ -409,7 +452,7 @@ class GridSearch:
             plans[..., GOAL] = torch.where(goals[..., 0] >= 0, goals[..., 0] * N + goals[..., 1], -1)
         self.run(TASK_QUERY)
         searched = plans[..., REQUEST] != 0
-        codes = self.scratch.view(B, U, 2 * N * N + 1)[..., : N * N].reshape(B, U, N, N)
+        codes = self._searches()[..., : N * N].reshape(B, U, N, N)
         distance = torch.where((codes >= 0) & searched[..., None, None], codes >> 2, -1)
 
         def cells(column):
@@ -439,7 +482,7 @@ class GridSearch:
         return torch.stack([torch.where(goal >= 0, goal // N, -1), torch.where(goal >= 0, goal % N, -1)], -1)
 
 
-class HybridPlanner:
+class HybridPlanner(FallbackPlanner):
     """SPEC's hybrid decision mechanism, as a :class:`~piloc.plugin_api.FallbackPlanner`.
 
     An agent is *stuck* when its current cell occurs more than
@@ -458,12 +501,17 @@ class HybridPlanner:
         sim: the simulator whose state is read (never written).
         window: positions looked back over, 1 to ``history_length``.
         max_repeats: repeats of the current cell allowed in the window.
+        goal_done: ``"seen"`` (default, SPEC) or ``"explored"``; see
+            :func:`planning_settings`. With "seen" a frontier goal that is in
+            view when chosen (the usual case) is handed back as soon as it is
+            seen again, often after one step; "explored" keeps the plan until
+            the cells beyond the frontier are known.
 
     Cost per :meth:`override`: one kernel launch; agents neither stuck nor
     planning cost a few reads of their history.
     """
 
-    def __init__(self, sim, window: int = 10, max_repeats: int = 3):
+    def __init__(self, sim, window: int = 10, max_repeats: int = 3, goal_done: str = "seen"):
         history = sim.config.history_length
         if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 1 <= window <= history:
             raise ValueError(
@@ -473,7 +521,7 @@ class HybridPlanner:
         if isinstance(max_repeats, bool) or not isinstance(max_repeats, (int, np.integer)) or max_repeats < 0:
             raise ValueError(f"hybrid planner max_repeats={max_repeats!r} must be a non-negative integer")
         self.window, self.max_repeats = int(window), int(max_repeats)
-        self.search = GridSearch(sim, window=self.window, max_repeats=self.max_repeats)
+        self.search = GridSearch(sim, window=self.window, max_repeats=self.max_repeats, goal_done=goal_done)
 
     def reset(self, mask: torch.Tensor) -> None:
         """Forget the plans of the environments whose episode restarted (uint8 [B])."""
@@ -488,8 +536,7 @@ class HybridPlanner:
             int32 [B, U]: the planner's action for agents following a plan,
             ``actions`` elsewhere (a new tensor).
         """
-        actions = torch.as_tensor(actions).to(device=self.search.plans.device, dtype=torch.int32).contiguous()
-        self.search.run(TASK_HYBRID, actions)
+        self.search.run(TASK_HYBRID, torch.as_tensor(actions, device=self.search.plans.device))
         return self.search.plans[..., OUT].clone(memory_format=torch.contiguous_format)
 
     def active(self) -> torch.Tensor:
@@ -516,11 +563,13 @@ class FrontierPolicy:
     *claimed* by the other agents of its environment, i.e. within
     ``claim_radius`` of the goal of an agent within ``claim_range`` of it
     (goals are only known to agents that can talk, as with range comm).
-    When every candidate is claimed the agent takes the nearest claimed one
-    rather than stand idle. Claims keep two agents that share a map from
-    walking to the same frontier, which is what a careful multi-robot
-    frontier implementation does (and what Yamauchi's independent robots
-    waste time on).
+    When every frontier is claimed the agent takes the nearest claimed
+    frontier (exploring beats revisiting), and likewise among stalest cells.
+    Claims keep two agents that talk from walking to the same frontier, as
+    careful multi-robot frontier implementations do; Yamauchi's robots chose
+    independently. On 250 test-split dungeon episodes (seed 7, 2 agents, 6
+    targets, 250 steps) claims raised success from 97.6% to 99.6% and cut
+    the mean steps from 117.6 to 107.2.
 
     Args:
         sim: the simulator whose state is read (never written).
@@ -528,6 +577,7 @@ class FrontierPolicy:
             ``comm_range`` of the world; ``math.inf`` everywhere, negative off.
         claim_radius: cells around a claimed goal that are claimed too;
             default the view radius (what the other agent will see from there).
+        goal_done: ``"seen"`` (default) or ``"explored"``; see :func:`planning_settings`.
 
     Call :meth:`act` after every ``env.reset`` and ``env.step``: plans of an
     environment that started a new episode are dropped on their own (the
@@ -535,11 +585,13 @@ class FrontierPolicy:
     drops them explicitly.
     """
 
-    def __init__(self, sim, claim_range: float | None = None, claim_radius: float | None = None):
+    def __init__(self, sim, claim_range: float | None = None, claim_radius: float | None = None,
+                 goal_done: str = "seen"):
         config = sim.config
         self.claim_range = float(config.comm_range if claim_range is None else claim_range)
         self.claim_radius = float(config.view_radius if claim_radius is None else claim_radius)
-        self.search = GridSearch(sim, claim_range=self.claim_range, claim_radius=self.claim_radius)
+        self.search = GridSearch(sim, claim_range=self.claim_range, claim_radius=self.claim_radius,
+                                 goal_done=goal_done)
 
     def reset(self, mask: torch.Tensor) -> None:
         """Forget the goals of the masked environments (uint8 [B])."""

@@ -19,12 +19,18 @@ class HybridParams:
     window: int = 10
     #: Stuck when the current cell occurs more than this many times in the window.
     max_repeats: int = 3
+    #: When a plan ends: "seen" (SPEC: once its target was in view again) or
+    #: "explored" (once a frontier target no longer borders unknown cells).
+    goal_done: str = "seen"
 
 
 def _build_hybrid(params: HybridParams, context):
     from piloc.planning import HybridPlanner
 
-    return HybridPlanner(context.sim, window=params.window, max_repeats=params.max_repeats)
+    if params.goal_done not in ("seen", "explored"):
+        raise ValueError(f"fallback.params.goal_done={params.goal_done!r}; allowed: seen, explored")
+    return HybridPlanner(context.sim, window=params.window, max_repeats=params.max_repeats,
+                         goal_done=params.goal_done)
 
 
 @hookimpl

@@ -5,3 +5,5 @@ params:
   window: 10
   # Stuck when the current cell occurs more often than this in the window.
   max_repeats: 3
+  # When a plan ends: "seen" (SPEC) or "explored" (a frontier no longer borders unknown cells).
+  goal_done: seen
