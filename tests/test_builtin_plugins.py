@@ -165,3 +165,33 @@ def test_the_pheromone_ablation_hides_the_window_and_the_field():
     assert "pheromone" not in obs
     assert obs["state"][:, 3].sum() == 0
     assert env.sim.pheromone.sum() > 0  # still simulated, just not shown
+
+
+def test_the_hybrid_fallback_takes_over_stuck_agents_only():
+    from piloc.planning import HybridPlanner
+
+    env = make_env(load_config("piloc", ["fallback=hybrid"]), batch_size=8, split="eval")
+    assert isinstance(env.planner, HybridPlanner)
+    env.reset(seed=2)
+    took_over = torch.zeros((8, 2), dtype=torch.bool)
+    for t in range(40):
+        # Left, right, left, right...: the agent paces between two cells and gets stuck.
+        actions = torch.full((8, 2), 0 if t % 2 == 0 else 2, dtype=torch.int64)
+        _, _, _, _, info = env.step(actions)
+        if t < 3:
+            # Before this step's override the agent has stood on t + 1 cells: fewer than 4 occurrences.
+            assert not info["fallback"].any(), "nobody can be stuck before standing on a cell 4 times"
+        took_over |= info["fallback"]
+    assert took_over.any()
+
+
+def test_no_fallback_means_no_planner():
+    env = make_env(load_config("piloc", ["fallback=none"]), batch_size=2, split="eval")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(torch.zeros((2, 2), dtype=torch.int64))
+    assert env.planner is None and "fallback" not in info
+
+
+def test_the_hybrid_fallback_rejects_an_unknown_end_rule():
+    with pytest.raises(ValueError, match="goal_done='never'; allowed: seen, explored"):
+        make_env(load_config("piloc", ["fallback=hybrid", "fallback.params.goal_done=never"]), batch_size=1, split="eval")
