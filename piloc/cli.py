@@ -12,8 +12,12 @@ import sys
 
 # Modules that contribute sub-commands, in the order ``piloc --help`` lists them.
 COMMAND_MODULES = (
+    "piloc.main_job",
     "piloc.config_cli",
     "piloc.maps.cli",
+    "piloc.train.cli",
+    "piloc.eval.cli",
+    "piloc.experiments.cli",
     "piloc.render_cli",
     "piloc.bench.cli",
 )

@@ -12,5 +12,5 @@ def run(args) -> int:
 def add_commands(subparsers) -> None:
     main = subparsers.add_parser("main", help="the main job: the paper comparison on the shipped maps and policy")
     main.add_argument("--out", default="results/main", help="results folder")
-    main.add_argument("--full", action="store_true", help="all 250 scenarios for every method (slower)")
+    main.add_argument("--full", action="store_true", help="3 seeds per method instead of 1 (250 scenarios each either way)")
     main.set_defaults(handler=run)

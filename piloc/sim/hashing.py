@@ -21,6 +21,7 @@ PURPOSE_MAP = 2
 PURPOSE_PLACE = 3
 PURPOSE_TARGET_WALK = 4
 PURPOSE_LINK_DROP = 5  # used by lossy communication plugins
+PURPOSE_RANDOM_POLICY = 0x101  # the evaluator's uniform random policy
 
 
 def stream(purpose: int, entity: int = 0) -> int:

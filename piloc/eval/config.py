@@ -1,0 +1,148 @@
+"""Evaluation settings (:class:`EvalConfig`) and the scenario draw.
+
+The settings live in an experiment config's free ``eval`` section
+(``eval.scenarios=50`` on a command line); :func:`eval_config` checks them
+against :class:`EvalConfig`, so a misspelled key is an error that suggests
+the right one.
+
+Scenario draw (SPEC "Evaluation protocol": 250 test scenarios from a fixed
+seed). Scenario ``k`` of seed ``s`` over a pool of ``M`` maps is:
+
+* map ``order[k]``, where ``order`` is
+  ``numpy.random.default_rng([s, SCENARIO_STREAM]).permutation(M)``
+  (a fresh permutation of the pool is appended after every ``M`` scenarios,
+  so more scenarios than maps repeat maps only after using each once);
+* environment seed ``piloc.sim.hashing.env_seed(s, k)`` (the counter hash),
+  which places the agents and targets and drives the targets' walks.
+
+The draw depends only on ``(s, k, M)``: the first ``K`` scenarios of a
+250-scenario evaluation are the ``K`` scenarios of a ``K``-scenario one,
+and the batch size never changes which episode a scenario is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Optional
+
+import numpy as np
+
+from piloc.sim import hashing
+
+#: Second key of the map permutation's generator, so it is a stream of its own.
+SCENARIO_STREAM = 0x5CE7A210
+
+
+@dataclass
+class EvalConfig:
+    """How one evaluation runs (SPEC "Evaluation protocol" defaults).
+
+    The protocol fixes the world's agents, targets and step limit: these
+    fields replace ``world.n_agents``, ``world.n_targets`` and
+    ``world.max_steps`` of the experiment config for the evaluation.
+    """
+
+    #: Number of scenarios (episodes), each a test map with its own environment seed.
+    scenarios: int = 250
+    #: Seed of the scenario draw (which maps, which env seeds; module doc). Fixed
+    #: so every method sees the same scenarios; vary it for independent repeats.
+    seed: int = 0
+    #: Agents per scenario (replaces world.n_agents).
+    n_agents: int = 2
+    #: Targets per scenario (replaces world.n_targets).
+    n_targets: int = 6
+    #: Step limit (replaces world.max_steps); a failed episode counts this many steps in AS.
+    max_steps: int = 250
+    #: Map split the scenarios come from (replaces maps.eval_split; "test" or "train").
+    split: str = "test"
+    #: Fallback planner during evaluation: "none", "hybrid" or any installed planner.
+    fallback: str = "none"
+    #: Environments stepped together; None runs all scenarios in one batch.
+    batch_size: Optional[int] = None
+    #: Level of every confidence interval.
+    confidence: float = 0.95
+    #: Resamples of the bootstrap interval of SV (percentile bootstrap).
+    bootstrap_samples: int = 2000
+    #: Seed of the bootstrap resampling (results are reproducible).
+    bootstrap_seed: int = 0
+    #: Checkpoint policies act greedily (argmax) when true, else sample.
+    deterministic: bool = True
+    #: Taichi CPU threads; None uses every core (set per worker by the experiment runner).
+    threads: Optional[int] = None
+
+    def validate(self) -> "EvalConfig":
+        """Raise ``ValueError`` naming the first field outside its allowed range."""
+
+        def need(ok: bool, key: str, what: str) -> None:
+            if not ok:
+                raise ValueError(f"eval.{key}={getattr(self, key)!r} is not allowed; {what}")
+
+        for key in ("scenarios", "n_agents", "n_targets", "max_steps"):
+            value = getattr(self, key)
+            need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, key, "give an integer >= 1")
+        need(isinstance(self.seed, int) and 0 <= self.seed < 2**63, "seed", "give an integer >= 0")
+        need(self.split in ("test", "train"), "split", "allowed: 'test', 'train'")
+        need(isinstance(self.fallback, str) and bool(self.fallback), "fallback", "give a planner name ('none', 'hybrid')")
+        need(self.batch_size is None or (isinstance(self.batch_size, int) and self.batch_size >= 1),
+             "batch_size", "give an integer >= 1, or null for all scenarios at once")
+        need(isinstance(self.confidence, float) and 0.0 < self.confidence < 1.0, "confidence",
+             "give a level strictly between 0 and 1")
+        need(isinstance(self.bootstrap_samples, int) and self.bootstrap_samples >= 1, "bootstrap_samples",
+             "give an integer >= 1")
+        need(self.threads is None or (isinstance(self.threads, int) and self.threads >= 1), "threads",
+             "give an integer >= 1, or null for every core")
+        return self
+
+    @property
+    def batch(self) -> int:
+        """The batch size actually used: ``batch_size``, at most ``scenarios``."""
+        return min(self.batch_size or self.scenarios, self.scenarios)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def eval_config(config=None, **overrides) -> EvalConfig:
+    """The checked :class:`EvalConfig` of an experiment config's ``eval`` section.
+
+    Args:
+        config: an experiment config (``piloc.config.load_config``), or None
+            for the defaults.
+        overrides: field values that win over the config's; ``None`` values
+            are ignored (handy for optional command-line flags).
+    Raises:
+        piloc.config.ConfigError for unknown keys or wrong types,
+        ValueError for values out of range.
+    """
+    from omegaconf import OmegaConf
+
+    from piloc.config import validate_params
+
+    values = {}
+    if config is not None and config.get("eval"):
+        values = OmegaConf.to_container(config.eval, resolve=True)
+    values.update({key: value for key, value in overrides.items() if value is not None})
+    if isinstance(values.get("confidence"), int) and not isinstance(values.get("confidence"), bool):
+        values["confidence"] = float(values["confidence"])
+    return validate_params(EvalConfig, values, "eval").validate()
+
+
+def field_names() -> list[str]:
+    return [f.name for f in fields(EvalConfig)]
+
+
+def draw_scenarios(seed: int, scenarios: int, n_maps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The scenario draw of the module doc.
+
+    Returns:
+        ``(map_ids int64 [scenarios], env_seeds int64 [scenarios])``, seeds
+        in ``0..2**32-1`` as ``PilocEnv.reset(seed=...)`` takes them.
+    """
+    if n_maps < 1:
+        raise ValueError("the evaluation split has no maps")
+    generator = np.random.default_rng([int(seed), SCENARIO_STREAM])
+    rounds = math.ceil(scenarios / n_maps)
+    order = np.concatenate([generator.permutation(n_maps) for _ in range(rounds)])[:scenarios]
+    env_seeds = np.array([hashing.env_seed(int(seed), k) for k in range(scenarios)], dtype=np.int64)
+    return order.astype(np.int64), env_seeds

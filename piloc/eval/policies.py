@@ -1,0 +1,160 @@
+"""What the evaluator drives: the :class:`Policy` protocol and the built-in policies.
+
+A policy acts for every agent of a batched :class:`piloc.env.PilocEnv`:
+
+* ``name``: a short label for tables.
+* ``reset(env, mask)``: called after ``env.reset``; ``mask`` uint8 [B] marks
+  the environments whose episode (re)started.
+* ``act(observation, env) -> integer tensor [B, U]``: actions 0..3 for the
+  observation dict that ``env.reset``/``env.step`` returned (see
+  :mod:`piloc.env` for its keys and shapes). Called for every environment,
+  also the finished (frozen) ones, whose actions the env ignores.
+
+:data:`POLICIES` maps the names the command line takes to factories
+``factory(checkpoint: str | None, seed: int, deterministic: bool) -> Policy``;
+:func:`make_policy` calls them.
+
+Trained checkpoints load through ``piloc.train.policy.load_policy(path)``,
+which must return an object with ``act(observation: dict[str, Tensor],
+deterministic: bool) -> int64 tensor [B, U]`` (the trainer's contract).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import torch
+
+from piloc.sim import hashing
+
+#: Purpose key of the random policy's draws (see piloc.sim.hashing; 1..5 are the world's).
+PURPOSE_RANDOM_POLICY = hashing.PURPOSE_RANDOM_POLICY
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """The evaluator's view of a policy (module doc)."""
+
+    name: str
+
+    def reset(self, env, mask: torch.Tensor) -> None: ...
+
+    def act(self, observation: dict[str, torch.Tensor], env) -> torch.Tensor: ...
+
+
+class RandomPolicy:
+    """Uniform random actions from the counter hash of (env seed, step, agent, policy seed).
+
+    An environment's actions depend only on its own seed and step, never on
+    its batch position, so results do not change with the batch size.
+    """
+
+    name = "random"
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed) & 0xFFFF
+
+    def reset(self, env, mask: torch.Tensor) -> None:
+        pass
+
+    def act(self, observation, env) -> torch.Tensor:
+        from piloc.sim import kernels as K
+
+        info = env.sim.env_info.to(torch.int64)
+        env_seed = info[:, K.ENV_SEED] & hashing.MASK32
+        step = info[:, K.ENV_T]
+        agents = torch.arange(env.n_agents, dtype=torch.int64, device=info.device)
+        draws = hashing.hash4_tensor(env_seed[:, None], step[:, None], agents[None, :],
+                                     hashing.stream(PURPOSE_RANDOM_POLICY, self.seed))
+        return (draws % 4).to(torch.int32)
+
+
+class FrontierBaseline:
+    """The Frontier baseline (:class:`piloc.planning.FrontierPolicy`) behind the :class:`Policy` protocol.
+
+    The planner reads the simulator's state, not the observation; it is
+    built for the env on the first :meth:`reset` (and rebuilt for a new env).
+    """
+
+    name = "frontier"
+
+    def __init__(self, **options):
+        self.options = options
+        self._env = None
+        self._planner = None
+
+    def reset(self, env, mask: torch.Tensor) -> None:
+        if env is not self._env:
+            from piloc.planning import FrontierPolicy
+
+            self._env, self._planner = env, FrontierPolicy(env.sim, **self.options)
+        self._planner.reset(mask)
+
+    def act(self, observation, env) -> torch.Tensor:
+        if self._planner is None or env is not self._env:
+            raise RuntimeError("FrontierBaseline.act() called before reset(env, mask) for this env")
+        return self._planner.act()
+
+
+class CheckpointPolicy:
+    """A trained policy loaded with ``piloc.train.policy.load_policy(path)``.
+
+    Args:
+        path: the checkpoint file.
+        deterministic: greedy actions (True) or sampled ones.
+        name: table label; default the file's stem.
+    """
+
+    def __init__(self, path: str, deterministic: bool = True, name: str | None = None):
+        self.path = str(path)
+        if not Path(self.path).is_file():
+            raise FileNotFoundError(f"checkpoint {self.path} does not exist; train one with the trainer or give --checkpoint PATH")
+        self.deterministic = bool(deterministic)
+        self.name = name or Path(self.path).stem
+        self.loaded = load_checkpoint(self.path)
+
+    def reset(self, env, mask: torch.Tensor) -> None:
+        if hasattr(self.loaded, "reset"):
+            self.loaded.reset(mask)
+
+    def act(self, observation, env) -> torch.Tensor:
+        with torch.no_grad():
+            return self.loaded.act(observation, deterministic=self.deterministic)
+
+
+def load_checkpoint(path: str):
+    """``piloc.train.policy.load_policy(path)``, with a clear error while the trainer lacks it."""
+    try:
+        from piloc.train.policy import load_policy
+    except ImportError as error:
+        raise RuntimeError(
+            f"cannot load checkpoint {path}: piloc.train.policy.load_policy is not available ({error}); "
+            "evaluate --policy frontier or random instead"
+        ) from error
+    return load_policy(path)
+
+
+def _random(checkpoint, seed, deterministic):
+    return RandomPolicy(seed)
+
+
+def _frontier(checkpoint, seed, deterministic):
+    return FrontierBaseline()
+
+
+def _checkpoint(checkpoint, seed, deterministic):
+    if not checkpoint:
+        raise ValueError("policy 'checkpoint' needs a checkpoint path (--checkpoint PATH)")
+    return CheckpointPolicy(checkpoint, deterministic=deterministic)
+
+
+#: Policy factories by command-line name: ``factory(checkpoint, seed, deterministic) -> Policy``.
+POLICIES = {"random": _random, "frontier": _frontier, "checkpoint": _checkpoint}
+
+
+def make_policy(name: str, checkpoint: str | None = None, seed: int = 0, deterministic: bool = True):
+    """Build the policy called ``name`` (a key of :data:`POLICIES`)."""
+    if name not in POLICIES:
+        raise ValueError(f"policy {name!r} is not known; allowed: {', '.join(POLICIES)}")
+    return POLICIES[name](checkpoint, seed, deterministic)

@@ -1,0 +1,24 @@
+"""``piloc experiment comparison|ablation|scalability|comm-sweep``: the paper's experiments and a comm sweep.
+
+Each writes a results folder (``results.md`` with the paper's numbers
+beside ours, ``results.json``, PNG plots, and every run under ``runs/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+#: Experiment modules, each with ``add_command(subparsers)``, in help order.
+EXPERIMENTS = ("comparison", "ablation", "scalability", "comm_sweep")
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``piloc experiment ...`` to the top-level ``subparsers``."""
+    parser = subparsers.add_parser("experiment", help="run a paper experiment (comparison, ablation, scalability) "
+                                                      "or the comm sweep; writes results.md and plots",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    experiments = parser.add_subparsers(dest="experiment_name", metavar="EXPERIMENT")
+    experiments.required = True
+    for name in EXPERIMENTS:
+        importlib.import_module(f"piloc.experiments.{name}").add_command(experiments)

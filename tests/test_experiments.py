@@ -1,0 +1,144 @@
+"""The experiment commands end to end on a tiny budget, and the grid runner's backends."""
+
+import argparse
+import json
+import sys
+import types
+
+import pytest
+import torch
+from PIL import Image
+
+from piloc.experiments.grid import RAY_MISSING, EvalJob, run_grid
+
+TINY = ["--quick", "--scenarios", "3", "--max-steps", "12"]
+
+
+def piloc(*argv):
+    """Run ``piloc experiment ...`` through the experiment commands' own parser."""
+    from piloc.experiments import cli
+
+    top = argparse.ArgumentParser(prog="piloc")
+    cli.add_commands(top.add_subparsers(dest="command"))
+    args = top.parse_args(["experiment", *argv])
+    return args.handler(args)
+
+
+def check_pngs(folder, *names):
+    for name in names:
+        with Image.open(folder / name) as image:
+            assert image.format == "PNG" and image.size[0] > 100
+
+
+def test_comparison_on_the_process_pool_writes_table_plots_and_runs(tmp_path):
+    out = tmp_path / "comparison"
+    assert piloc("comparison", *TINY, "--seeds", "2", "--workers", "2", "--out", str(out)) == 0
+    text = (out / "results.md").read_text()
+    assert "| Frontier |" in text and "| random |" in text
+    assert "18.4%" in text and "225.14" in text, "the paper's Frontier row beside ours"
+    assert "seeds [0, 1]" in text
+    check_pngs(out, "comparison.png")
+    data = json.loads((out / "results.json").read_text())
+    frontier = data["rows"][0]
+    assert frontier["labels"] == {"method": "Frontier"} and frontier["episodes"] == 6
+    assert [run["seed"] for run in frontier["per_seed"]] == [0, 1]
+    assert (out / "runs" / "frontier-s1" / "episodes.csv").is_file()
+
+
+class Rightward:
+    def act(self, observation, deterministic):
+        return torch.full(observation["grid"].shape[:2], 2, dtype=torch.int64)
+
+
+@pytest.fixture
+def fake_loader(monkeypatch):
+    module = types.ModuleType("piloc.train.policy")
+    module.load_policy = lambda path: Rightward()
+    monkeypatch.setitem(sys.modules, "piloc.train.policy", module)
+
+
+def test_comparison_runs_learned_methods_with_and_without_the_hybrid(tmp_path, fake_loader):
+    checkpoint = tmp_path / "piloc.pt"
+    checkpoint.write_bytes(b"")
+    methods = tmp_path / "methods.yaml"
+    methods.write_text("methods:\n  - name: IPPO\n    checkpoint: piloc.pt\n")
+    out = tmp_path / "comparison"
+    assert piloc("comparison", *TINY, "--backend", "serial", "--checkpoint", f"PILOC={checkpoint}",
+                 "--methods", str(methods), "--out", str(out)) == 0
+    text = (out / "results.md").read_text()
+    for row in ("| PILOC |", "| PILOC + hybrid |", "| IPPO |", "| IPPO + hybrid |", "| Frontier |"):
+        assert row in text
+    assert "95.6%" in text and "87.2%" in text
+
+
+def test_comparison_rejects_a_missing_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match="PILOC"):
+        piloc("comparison", *TINY, "--checkpoint", f"PILOC={tmp_path / 'nope.pt'}")
+
+
+def test_ablation_says_not_trained_instead_of_inventing_numbers(tmp_path):
+    out = tmp_path / "ablation"
+    assert piloc("ablation", *TINY, "--workers", "1", "--checkpoint-dir", str(tmp_path), "--out", str(out)) == 0
+    text = (out / "results.md").read_text()
+    assert text.count("not trained") >= 8, "SR and AS of all four variants"
+    for paper_sr in ("81.6%", "88.8%", "91.2%", "95.6%"):
+        assert paper_sr in text
+    check_pngs(out, "ablation.png")
+    data = json.loads((out / "results.json").read_text())
+    assert [row["variant"] for row in data["rows"]] == ["piloc-com-ph", "piloc-ph", "piloc-com", "piloc"]
+    assert all(row["learned"] is None and row["frontier"]["episodes"] == 3 for row in data["rows"])
+
+
+def test_scalability_runs_each_team_size(tmp_path):
+    out = tmp_path / "scalability"
+    assert piloc("scalability", *TINY, "--agents", "2,3", "--workers", "1", "--out", str(out)) == 0
+    data = json.loads((out / "results.json").read_text())
+    assert [row["agents"] for row in data["rows"]] == [2, 3]
+    runs = sorted(p.name for p in (out / "runs").iterdir())
+    assert runs == ["agents2-frontier-s0", "agents3-frontier-s0"]
+    three = json.loads((out / "runs" / "agents3-frontier-s0" / "results.json").read_text())
+    assert three["eval"]["n_agents"] == 3 and three["config"]["world"]["n_agents"] == 3
+    check_pngs(out, "scalability.png")
+    assert "123.51" in (out / "results.md").read_text()
+
+
+def test_comm_sweep_runs_without_a_checkpoint_and_counts_messages(tmp_path):
+    out = tmp_path / "comm"
+    assert piloc("comm-sweep", *TINY, "--ranges", "20,0", "--drops", "0,1", "--workers", "2",
+                 "--out", str(out)) == 0
+    check_pngs(out, "comm_range.png", "comm_drop.png")
+    rows = {(r["labels"]["sweep"], r["labels"]["value"]): r
+            for r in json.loads((out / "results.json").read_text())["rows"]}
+    assert set(rows) == {("range", 20.0), ("range", 0.0), ("drop", 0.0), ("drop", 1.0),
+                         ("reference", "none"), ("reference", "global")}
+    assert rows[("drop", 1.0)]["metrics"]["messages"]["value"] == 0.0
+    assert rows[("reference", "none")]["metrics"]["messages"]["value"] == 0.0
+    assert rows[("reference", "global")]["metrics"]["messages"]["value"] > 0.0
+    lossy = json.loads((out / "runs" / "drop1-s0" / "results.json").read_text())
+    assert lossy["config"]["comm"]["name"] == "lossy"
+    assert lossy["config"]["comm"]["params"]["drop_probability"] == 1.0
+
+
+def test_ray_backend_explains_how_to_install_ray(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(RuntimeError) as error:
+        run_grid([EvalJob(key="a", eval={"scenarios": 1, "max_steps": 1})], backend="ray")
+    assert str(error.value) == RAY_MISSING
+    assert 'pip install "piloc[ray]"' in RAY_MISSING
+
+
+def test_experiment_command_with_ray_backend_fails_before_running(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(RuntimeError, match=r'piloc\[ray\]'):
+        piloc("comm-sweep", *TINY, "--backend", "ray", "--out", str(tmp_path))
+
+
+def test_grid_keys_must_be_unique():
+    with pytest.raises(ValueError, match="unique"):
+        run_grid([EvalJob(key="a"), EvalJob(key="a")], backend="serial")
+
+
+def test_a_failing_job_is_named(tmp_path):
+    with pytest.raises(RuntimeError, match="'broken'"):
+        run_grid([EvalJob(key="broken", policy="checkpoint", checkpoint=str(tmp_path / "none.pt"))],
+                 backend="process", workers=1, log=None)
