@@ -3,6 +3,7 @@ defaults:
   - comm: range
   - rewards: paper-no-pheromone
   - fallback: none
+  - eval: paper
 # A short name for run folders and tables.
 name: piloc-ph
 # One line saying what this variant is.
