@@ -64,10 +64,10 @@ class TrainConfig:
     #: covers ``n_agents`` agent-steps). Rounded up to whole updates.
     total_env_steps: int = 20_000_000
     #: Environments stepped together (the batch of the simulator).
-    num_envs: int = 32
+    num_envs: int = 64
     #: Steps per environment per update; one update trains on num_envs * rollout_length
     #: environment steps (times n_agents samples).
-    rollout_length: int = 64
+    rollout_length: int = 32
 
     # ------------------------------------------------------------ optimiser
     #: Adam learning rate of the actor.
@@ -78,11 +78,14 @@ class TrainConfig:
     adam_eps: float = 1e-5
     #: Decay both learning rates linearly to 0 over total_env_steps (CleanRL's anneal_lr).
     anneal_lr: bool = False
-    #: Passes over each rollout (PPO epochs).
-    epochs: int = 4
+    #: Passes over each rollout (PPO epochs). Fewer than CleanRL's 4: the simulator
+    #: costs ~5% of training, so fresh samples are cheaper than extra passes over old
+    #: ones (each pass costs about three rollout forward passes).
+    epochs: int = 2
     #: Minibatches per epoch; each holds whole environment steps (all agents of one
     #: environment at one time), so the critic's state encoder runs once per state.
-    minibatches: int = 4
+    #: Large minibatches (1,024 environment steps by default) keep the CPU kernels busy.
+    minibatches: int = 2
     #: Gradient norm clip, applied to the actor and the critic separately.
     max_grad_norm: float = 0.5
 
@@ -110,7 +113,8 @@ class TrainConfig:
     value_norm_beta: float = 0.995
 
     # ------------------------------------------------------------ curriculum (paper 5.1)
-    #: Grow the episode step limit during training; off means world.max_steps throughout.
+    #: Grow the episode step limit during training (it replaces world.max_steps, which
+    #: stays the evaluation limit); off means world.max_steps throughout.
     curriculum: bool = True
     #: First episode step limit.
     curriculum_start: int = 10
@@ -122,8 +126,15 @@ class TrainConfig:
     #: best episode return (the paper does not give M). Episode return = the sum over
     #: agents of the episode's rewards (the team return).
     curriculum_patience: int = 200
+    #: Forget the best return each time the limit grows, so the next growth waits until
+    #: learning stalls at the new limit. Off is SPEC's literal rule: with the paper's
+    #: rewards an untrained team's return falls as episodes lengthen (re-exploration
+    #: costs up to 1 per agent-step), so the best is often set at the first limits
+    #: and the limit then grows every M episodes, like a schedule.
+    curriculum_reset_best: bool = False
     #: End training once the limit has reached curriculum_max and then gone
-    #: curriculum_patience episodes without improvement (the paper's stopping rule).
+    #: curriculum_patience episodes without improvement (the paper stops when the
+    #: limit reaches 260; here the last limit also gets its M episodes).
     stop_at_curriculum_end: bool = False
 
     # ------------------------------------------------------------ network

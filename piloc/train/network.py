@@ -11,13 +11,13 @@ Map encoder (one per input map; the paper's "convolutional module" then
     conv 4x4 stride 4 (patchify)            -> [M, 16, 15, 15]
     max-pool 2x2 (ceil), ReLU               -> [M, 16,  8,  8]
     conv 3x3 pad 1, ReLU                    -> [M, 32,  8,  8]
-    reshape to positions x channels         -> [M, 64, 32]
-    FC along channels (32 -> 32), ReLU      -> [M, 64, 32]
-    transpose, FC along positions (64 -> 16), ReLU -> [M, 32, 16] -> flatten 512
+    reshape to channels x positions         -> [M, 32, 64]
+    FC along positions (64 -> 16), ReLU     -> [M, 32, 16]
+    transpose, FC along channels (32 -> 32), ReLU -> [M, 16, 32] -> flatten 512
 
 Pheromone encoder: the same with a 3x3 stride-1 first conv on the 11x11
 window (raw pheromone / P_max): [M, 1, 11, 11] -> conv 16 -> pool -> [M, 16, 6, 6]
--> conv 16 -> FC channels 16 -> FC positions 36 -> 8 -> 128 features. It is
+-> conv 16 -> FC positions 36 -> 8 -> FC channels 16 -> 128 features. It is
 left out when the observation has no ``pheromone`` key (the "-ph" ablation).
 
 Actor (integration module = channel concatenation, then the output layer)::
@@ -29,21 +29,33 @@ Critic, by ``critic_input``:
 
 * ``"state"`` (CTDE, the default): the global state uint8 [E, 4, 60, 60]
   through a map encoder's conv layers once per *environment*
-  (-> [E, 32, 8, 8]); each agent then appends its own cell marker (its trail
-  channel max-pooled to 8x8) as a 33rd channel and runs the two FC layers
-  itself, so per-agent rewards get per-agent values while the costly convs
-  are shared by the agents of one environment. -> 512 features.
+  (-> [E, 32, 8, 8]); each agent then adds a learned vector at its own cell
+  of that 8x8 grid and runs the two FC layers itself, so per-agent rewards
+  get per-agent values while the costly convs are shared by the agents of
+  one environment. -> 512 features.
 * ``"local"`` (IPPO): the agent's own observation through its own encoders
   (separate weights from the actor's) -> 1152 features; ``state`` is never read.
 * ``"state+local"``: both, concatenated (1664 features).
 
 then FC -> 128, ReLU, FC 128 -> 1 value per agent.
 
-Why this layout: on two CPU cores a conv at full 60x60 resolution costs
-~10x more than the whole encoder above; the 4x4 patchify conv is a single
-matrix multiply, and everything runs in channels-last memory format, which
-oneDNN's CPU kernels handle 1.5-2.6x faster. Forward FLOPs per agent-sample
-are reported by :func:`flops_per_sample` (about 3.5 MFLOP for actor + critic).
+The paper's feature extraction module says "reshaped, FC, transposed, FC
+along the new axis"; here the natural reshape of a conv output,
+channels x positions, gets the first FC along positions and the second
+along channels.
+
+Why this layout (measured with 2 torch threads on the project's CPU): a
+conv stack at full 60x60 resolution costs about 10x more than this whole
+encoder. The 4x4 stride-4 "patchify" conv reads the maps in plain NCHW
+memory (transposing a 2-4 channel map costs more than the conv); its
+output goes to channels-last memory, where oneDNN's max-pool and 3x3 conv
+are several times faster than in NCHW; a 4-channel input runs as two
+2-channel convs (oneDNN's 4-channel NCHW kernel is about 5x slower); the
+FC layers read the channels-last features without any copy. Forward FLOPs
+per agent-sample (:func:`flops_per_sample`): about 2.35 M for the actor and
+0.76 M for the critic, whose convs are shared by the U agents of an
+environment; about 8.6 MFLOP forward and backward together.
+``python -m piloc.train.bench`` measures the rates.
 """
 
 from __future__ import annotations
@@ -70,14 +82,8 @@ def to_channels_last(x: torch.Tensor) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last)
 
 
-def scaled_float(x: torch.Tensor, scale: float) -> torch.Tensor:
-    """``x * scale`` as float32 in channels-last memory, converted in one copy (x: [K, C, H, W])."""
-    out = torch.empty(x.shape, dtype=torch.float32, device=x.device, memory_format=torch.channels_last)
-    return out.copy_(x).mul_(scale)
-
-
 class MapEncoder(nn.Module):
-    """Convs and pooling, then an FC along channels and an FC along positions.
+    """Convs and pooling, then an FC along positions and an FC along channels.
 
     Args:
         in_channels: channels of the input map.
@@ -85,13 +91,13 @@ class MapEncoder(nn.Module):
         patch: first conv kernel and stride; 1 means a 3x3 stride-1 conv.
         channels: output channels of the two convs.
         mixed_channels, mixed_positions: widths of the two FC layers.
-        extra_channels: channels appended to the conv features by the caller
-            before the FC layers (the critic's agent marker).
+        input_scale: multiplies the raw input (1/255 for uint8 maps, 1/P_max for pheromone).
     """
 
     def __init__(self, in_channels: int, size: int, patch: int, channels: tuple[int, int],
-                 mixed_channels: int, mixed_positions: int, extra_channels: int = 0):
+                 mixed_channels: int, mixed_positions: int, input_scale: float = 1.0 / 255.0):
         super().__init__()
+        self.input_scale = float(input_scale)
         c1, c2 = channels
         if patch > 1:
             if size < patch:
@@ -102,33 +108,69 @@ class MapEncoder(nn.Module):
             first = nn.Conv2d(in_channels, c1, kernel_size=3, padding=1)
             side = size
         side = -(-side // 2)  # max-pool 2x2, ceil mode
+        self.first = _init(first)
         # ReLU after the pooling: max-pool and ReLU commute, and the ReLU then
         # touches a quarter of the values.
-        self.convs = nn.Sequential(
-            _init(first), nn.MaxPool2d(2, ceil_mode=True), nn.ReLU(inplace=True),
+        self.rest = nn.Sequential(
+            nn.MaxPool2d(2, ceil_mode=True), nn.ReLU(inplace=True),
             _init(nn.Conv2d(c1, c2, kernel_size=3, padding=1)), nn.ReLU(inplace=True),
         )
         self.side = side
         self.conv_channels = c2
-        self.mix_channels = _init(nn.Linear(c2 + extra_channels, mixed_channels))
+        self.mix_channels = _init(nn.Linear(c2, mixed_channels))
         self.mix_positions = _init(nn.Linear(side * side, mixed_positions))
         self.out_features = mixed_channels * mixed_positions
 
-    def conv(self, x: torch.Tensor) -> torch.Tensor:
-        """float [K, C_in, S, S] -> float [K, c2, side, side] (channels-last)."""
-        return self.convs(to_channels_last(x))
+    def conv(self, channels: list[torch.Tensor]) -> torch.Tensor:
+        """The convs and pooling: ``in_channels`` maps [K, S, S] -> float [K, c2, side, side].
 
-    def mix(self, features: torch.Tensor) -> torch.Tensor:
-        """float [K, C, side, side] -> float [K, out_features]."""
-        k = features.shape[0]
-        # Channels-last memory is already positions x channels: the permute is free.
-        x = features.permute(0, 2, 3, 1).reshape(k, self.side * self.side, -1)
-        x = F.relu(self.mix_channels(x))                     # [K, P, mixed_channels]
-        x = F.relu(self.mix_positions(x.transpose(1, 2)))    # [K, mixed_channels, mixed_positions]
-        return x.reshape(k, -1)
+        Args:
+            channels: the input maps in raw units (uint8 codes or float), views
+                are fine; ``input_scale`` (1/255 for maps) is folded into the
+                first conv's weights, so each map is converted to float once.
+        Returns:
+            features in channels-last memory.
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.mix(self.conv(x))
+        The input stays in plain (NCHW) memory: transposing a 2-4 channel map
+        costs more than the first conv. The smaller output is made
+        channels-last, where the CPU max-pool and convs are several times
+        faster. Inputs run through the first conv two channels at a time and
+        the results add up (the same function): oneDNN's NCHW kernel is about
+        5x slower, forward and backward, for 4 input channels than for 2.
+        """
+        conv, out = self.first, None
+        for start in range(0, len(channels), 2):
+            pair = channels[start:start + 2]
+            x = torch.empty((pair[0].shape[0], len(pair), *pair[0].shape[-2:]), dtype=torch.float32,
+                            device=pair[0].device)
+            for j, channel in enumerate(pair):
+                x[:, j].copy_(channel)
+            weight = conv.weight[:, start:start + len(pair)] * self.input_scale
+            part = F.conv2d(x, weight, conv.bias if start == 0 else None, conv.stride, conv.padding)
+            out = part if out is None else out + part
+        return self.rest(to_channels_last(out))
+
+    def positions(self, features: torch.Tensor) -> torch.Tensor:
+        """float [K, C, side, side] (channels-last memory) -> [K, P, C], P = side * side; a view."""
+        return features.permute(0, 2, 3, 1).reshape(features.shape[0], self.side * self.side, -1)
+
+    def mix(self, x: torch.Tensor) -> torch.Tensor:
+        """float [K, P, C] (from :meth:`positions`) -> float [K, out_features].
+
+        Read as ``[K, C, P]``, the first FC runs along the positions,
+        P -> mixed_positions, for every channel; the result, transposed to
+        ``[K, mixed_positions, C]``, goes through the second FC along the
+        channels. Channels-last memory already holds ``[K, P, C]``, so the
+        first FC is ``W_pos @ x`` per sample and the transpose is free: the
+        forward pass copies nothing.
+        """
+        weight, bias = self.mix_positions.weight, self.mix_positions.bias
+        x = F.relu(torch.matmul(weight, x) + bias[:, None])                             # [K, Q, C]
+        x = F.relu(self.mix_channels(x))                                                # [K, Q, C']
+        return x.reshape(x.shape[0], -1)
+
+    def forward(self, channels: list[torch.Tensor]) -> torch.Tensor:
+        return self.mix(self.positions(self.conv(channels)))
 
 
 class LocalEncoder(nn.Module):
@@ -147,17 +189,18 @@ class LocalEncoder(nn.Module):
         self.pheromone = None
         if window is not None:
             self.pheromone = MapEncoder(1, window, 1, tuple(cfg.pheromone_channels),
-                                        cfg.pheromone_channels[1], cfg.pheromone_positions)
+                                        cfg.pheromone_channels[1], cfg.pheromone_positions,
+                                        input_scale=1.0 / pheromone_scale)
             self.out_features += self.pheromone.out_features
-        self.pheromone_scale = float(pheromone_scale)
 
     def forward(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
-        parts = [self.obstacles(scaled_float(grid[:, (0, 2)], 1.0 / 255.0)),
-                 self.exploration(scaled_float(grid[:, (1, 2)], 1.0 / 255.0))]
+        obstacles, exploration, trail = grid.unbind(1)
+        parts = [self.obstacles([obstacles, trail]), self.exploration([exploration, trail])]
         if self.pheromone is not None:
             if pheromone is None:
-                raise ValueError("this network was built with a pheromone encoder but the observation has no 'pheromone'")
-            parts.append(self.pheromone(scaled_float(pheromone.unsqueeze(1), 1.0 / self.pheromone_scale)))
+                raise ValueError("this network has a pheromone encoder but the observation has no 'pheromone'; "
+                                 "build it for the observation it will see (ActorCritic.for_observation)")
+            parts.append(self.pheromone([pheromone]))
         return torch.cat(parts, dim=1)
 
 
@@ -192,33 +235,38 @@ class Critic(nn.Module):
         self.state_encoder = self.local_encoder = None
         if cfg.critic_input in ("state", "state+local"):
             self.state_encoder = MapEncoder(4, size, cfg.patch, tuple(cfg.conv_channels), cfg.mixed_channels,
-                                            cfg.mixed_positions, extra_channels=1)
+                                            cfg.mixed_positions)
             features += self.state_encoder.out_features
-            side = self.state_encoder.side
-            kernel = -(-size // side)
-            # The agent marker pools the trail to the conv features' grid; a plain
-            # max-pool does when its windows tile the map into exactly side x side.
-            self.marker_kernel = kernel if -(-size // kernel) == side else 0
+            # Which agent a value is for: a learned vector added to the state
+            # features at the agent's own cell of the side x side feature grid.
+            self.agent_embedding = nn.Parameter(torch.ones(cfg.conv_channels[1]))
+            self.cell_size = -(-size // self.state_encoder.side)
         if cfg.critic_input in ("local", "state+local"):
             self.local_encoder = LocalEncoder(size, window, pheromone_scale, cfg)
             features += self.local_encoder.out_features
         self.head = _head(features, cfg.hidden, 1, 1.0)
 
+    def feature_cell(self, grid: torch.Tensor) -> torch.Tensor:
+        """int64 [E*U]: each agent's cell (trail code 255) on the state encoder's feature grid."""
+        n = grid.shape[-1]
+        trail = grid[:, :, 2].reshape(-1, n * n)
+        cell = trail.argmax(dim=1)  # 255, the agent's cell now, is the largest trail code
+        rows, cols = cell // n // self.cell_size, cell % n // self.cell_size
+        return rows * self.state_encoder.side + cols
+
     def forward(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None) -> torch.Tensor:
         e, u = grid.shape[:2]
         parts = []
         if self.state_encoder is not None:
-            shared = self.state_encoder.conv(scaled_float(state, 1.0 / 255.0))      # [E, C, h, w]
-            side = self.state_encoder.side
-            trail = grid[:, :, 2].reshape(e * u, 1, *grid.shape[-2:])
-            if self.marker_kernel:
-                # Pool the bytes: max commutes with scaling, and uint8 moves 4x less memory.
-                pooled = F.max_pool2d(trail, self.marker_kernel, self.marker_kernel, ceil_mode=True)
-            else:
-                pooled = F.adaptive_max_pool2d(trail.float(), side)
-            marker = scaled_float(pooled, 1.0 / 255.0)                                  # [E*U, 1, h, w]
-            per_agent = torch.cat([shared.repeat_interleave(u, dim=0), to_channels_last(marker)], dim=1)
-            parts.append(self.state_encoder.mix(to_channels_last(per_agent)))
+            if state is None:
+                raise ValueError(f"critic_input={self.critic_input!r} reads the global state, but state is None")
+            encoder = self.state_encoder
+            shared = encoder.positions(encoder.conv(list(state.unbind(1))))                 # [E, P, C]
+            per_agent = shared.repeat_interleave(u, dim=0)                                  # [E*U, P, C]
+            samples = torch.arange(per_agent.shape[0], device=per_agent.device)
+            per_agent.index_put_((samples, self.feature_cell(grid)),
+                                 self.agent_embedding.expand(per_agent.shape[0], -1), accumulate=True)
+            parts.append(encoder.mix(per_agent))
         if self.local_encoder is not None:
             flat_pheromone = None if pheromone is None else pheromone.reshape(e * u, *pheromone.shape[2:])
             parts.append(self.local_encoder(grid.reshape(e * u, *grid.shape[2:]), flat_pheromone))

@@ -1,0 +1,176 @@
+"""Benchmark of MAPPO training: where the time goes and how close the update runs to the machine's peak.
+
+``python -m piloc.train.bench`` (or :func:`run_benchmark`) trains the default
+network on the dungeon train split for a few updates and reports, from one run:
+
+* end-to-end training speed in agent-steps per second (rollout and update
+  together; the first ``warmup`` updates are not timed);
+* the share of that time spent in the simulator (``env.step``), in the
+  rollout's forward passes and in the update;
+* the network's FLOPs per agent-sample, counted by
+  ``torch.utils.flop_counter.FlopCounterMode`` (forward, and forward plus
+  backward as the update runs it);
+* the FLOP rate the update achieves, beside a dense float32 matmul's rate
+  measured in the same process with the same threads.
+
+Targets (the training issue): simulator <= 10% of training time, update >=
+35% of the matmul rate, end-to-end >= 1,000 agent-steps/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import platform
+import tempfile
+import time
+
+import torch
+import torch.nn.functional as F
+
+from piloc.sim.config import WorldConfig
+from piloc.train.config import TrainConfig
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
+    """Best-of-``repeats`` float32 ``size x size`` matmul rate in GFLOP/s, on the current torch threads."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - start)
+    return 2 * size**3 / best / 1e9
+
+
+def update_flops_per_sample(model, observation: dict, samples: int = 64) -> tuple[float, float]:
+    """(forward, forward + backward) FLOPs per agent-sample of the update's loss, actor and critic together."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    picked = {key: value[:samples] for key, value in observation.items()}
+    grid, pheromone, state = picked["grid"], picked.get("pheromone"), picked.get("state")
+    n = grid.shape[0] * grid.shape[1]
+    with FlopCounterMode(display=False) as forward:
+        logits = model.logits(grid, pheromone)
+        value = model.value(grid, pheromone, state)
+    loss = F.log_softmax(logits, -1).mean() + value.square().mean()
+    with FlopCounterMode(display=False) as backward:
+        loss.backward()
+    model.zero_grad(set_to_none=True)
+    return forward.get_total_flops() / n, (forward.get_total_flops() + backward.get_total_flops()) / n
+
+
+def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig | None = None,
+                  updates: int = 4, warmup: int = 1) -> dict:
+    """Train ``warmup + updates`` updates in a temporary folder and measure them.
+
+    Returns a dict of the measured quantities (see :func:`markdown_table`).
+    """
+    from piloc.train import mappo
+    from piloc.train.network import ActorCritic
+
+    cfg = dataclasses.replace(train_cfg or TrainConfig(), progress=False, checkpoint_every=10**9)
+    cfg.total_env_steps = (warmup + updates) * cfg.steps_per_update
+    world = world_cfg or WorldConfig()
+    marks = {}
+
+    def mark(update, row):
+        marks[update] = (time.perf_counter(), row["seconds_simulator"], row["seconds_rollout_forward"],
+                         row["seconds_update"])
+
+    with tempfile.TemporaryDirectory() as run_dir:
+        mappo.train(cfg, world, run_dir, env_factory=None, on_update=mark)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(cfg.torch_threads)
+        try:
+            peak = matmul_gflops()
+            env = mappo.default_env_factory(world, min(cfg.num_envs, 32))
+            observation = {key: value.clone() for key, value in env.reset(seed=0).items()}
+            for _ in range(world.max_steps // 4):  # a lived-in observation, not a blank one
+                env.step(torch.randint(0, 4, (env.batch_size, env.n_agents)))
+            observation = {key: value.clone() for key, value in env.observation.items()}
+            model = ActorCritic.for_observation(observation, world.pheromone_max, cfg.network)
+            forward_flops, train_flops = update_flops_per_sample(model, observation)
+        finally:
+            torch.set_num_threads(threads)
+
+    first, last = marks[warmup], marks[warmup + updates]
+    wall = last[0] - first[0]
+    simulator, rollout_forward, update_time = (last[i] - first[i] for i in (1, 2, 3))
+    agent_samples = updates * cfg.steps_per_update * world.n_agents
+    update_rate = cfg.epochs * agent_samples * train_flops / update_time / 1e9
+    return {
+        "machine": f"{_cpu_name()}, {os.cpu_count()} logical CPUs, train.torch_threads={cfg.torch_threads}, "
+                   f"torch {torch.__version__}",
+        "config": f"num_envs={cfg.num_envs}, rollout_length={cfg.rollout_length}, epochs={cfg.epochs}, "
+                  f"minibatches={cfg.minibatches}, critic_input={cfg.network.critic_input}, "
+                  f"{world.map_size}x{world.map_size} maps, {world.n_agents} agents",
+        "agent_steps_per_s": agent_samples / wall,
+        "share_simulator": simulator / wall,
+        "share_rollout_forward": rollout_forward / wall,
+        "share_update": update_time / wall,
+        "share_other": 1.0 - (simulator + rollout_forward + update_time) / wall,
+        "forward_mflop_per_sample": forward_flops / 1e6,
+        "train_mflop_per_sample": train_flops / 1e6,
+        "update_gflops": update_rate,
+        "rollout_forward_gflops": agent_samples * forward_flops / rollout_forward / 1e9,
+        "matmul_gflops": peak,
+        "update_vs_matmul": update_rate / peak,
+    }
+
+
+def markdown_table(result: dict) -> str:
+    """The benchmark as a markdown table, with each target and whether it was met."""
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "MISSED"
+
+    rows = [
+        ("end-to-end training", f"{result['agent_steps_per_s']:,.0f} agent-steps/s", ">= 1,000",
+         verdict(result["agent_steps_per_s"] >= 1000)),
+        ("simulator share", f"{100 * result['share_simulator']:.1f}%", "<= 10%",
+         verdict(result["share_simulator"] <= 0.10)),
+        ("rollout forward share", f"{100 * result['share_rollout_forward']:.1f}%", "", ""),
+        ("update share", f"{100 * result['share_update']:.1f}%", "", ""),
+        ("other (storage, bookkeeping)", f"{100 * result['share_other']:.1f}%", "", ""),
+        ("network forward FLOPs / agent-sample", f"{result['forward_mflop_per_sample']:.2f} MFLOP", "", ""),
+        ("network fwd+bwd FLOPs / agent-sample", f"{result['train_mflop_per_sample']:.2f} MFLOP", "", ""),
+        ("rollout forward rate", f"{result['rollout_forward_gflops']:.1f} GFLOP/s", "", ""),
+        ("update rate", f"{result['update_gflops']:.1f} GFLOP/s", "", ""),
+        ("dense matmul rate (2048^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s", "", ""),
+        ("update / matmul", f"{100 * result['update_vs_matmul']:.0f}%", ">= 35%",
+         verdict(result["update_vs_matmul"] >= 0.35)),
+    ]
+    lines = [f"Machine: {result['machine']}", f"Config: {result['config']}", "",
+             "| quantity | measured | target | |", "|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m piloc.train.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--updates", type=int, default=4, help="timed updates (default 4)")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed updates first (default 1)")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="train.* / world.* overrides")
+    args = parser.parse_args(argv)
+    from piloc.train.cli import load_run_config
+
+    train_cfg, world_cfg = load_run_config(args.overrides)
+    print(markdown_table(run_benchmark(train_cfg, world_cfg, args.updates, args.warmup)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

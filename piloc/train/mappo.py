@@ -1,0 +1,661 @@
+"""MAPPO for PILOC: one shared actor, one shared critic, on the batched env (paper 4.7, 5.1).
+
+Read top to bottom: the fixed parts (value normaliser, curriculum, GAE,
+losses, checkpoints, logging) come first, each under a banner; ``train``
+at the end is the loop itself: roll out, compute advantages, update, log,
+checkpoint.
+
+Shapes: ``T`` rollout steps, ``B`` environments, ``U`` agents. The rollout
+keeps observations as the env gives them (uint8 maps), so a rollout of
+32 steps x 64 environments of 2 agents on 60x60 maps holds about 75 MB;
+the network converts each minibatch to float on the fly.
+
+A run folder holds ``config.yaml`` (the resolved train and world config),
+``metrics.csv`` (one row per logged update; the ``seconds_*`` and
+``share_*`` timings count this process only), ``tb/`` (TensorBoard, the
+same scalars), ``checkpoint.pt`` (everything needed to resume) and
+``policy.pt`` (the network alone, for ``piloc.train.policy.load_policy``),
+both the latest, written atomically.
+
+Multi-agent conventions:
+
+* Every agent's sample counts once in the losses (the 1/(BN) of eq. 16-17).
+* A minibatch holds whole environment steps (all U agents of one env at one
+  time), so the critic's global-state convs run once per state.
+* "Episode return" (progress bar, metrics, curriculum) is the team return:
+  the sum over agents of the episode's rewards.
+* Truncated episodes (the step limit) bootstrap: the critic's value of the
+  final observation, times gamma, is added to the last reward. Terminated
+  episodes (all targets found) do not.
+
+Resuming is exact: a checkpoint holds the weights, the optimiser, the value
+normaliser, the curriculum, every random generator and the full state of
+every environment (the simulator's tensors), so N updates in one go and
+N/2 + N/2 with a restart in between give identical weights (with the
+same train.torch_threads: thread counts change float summation order).
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import math
+import os
+import random
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from omegaconf import OmegaConf
+
+from piloc.sim.config import WorldConfig
+from piloc.train.config import TrainConfig
+from piloc.train.network import ActorCritic
+from piloc.train.policy import policy_file
+
+CHECKPOINT_NAME = "checkpoint.pt"
+POLICY_NAME = "policy.pt"
+CONFIG_NAME = "config.yaml"
+METRICS_NAME = "metrics.csv"
+# Config keys that may differ between a run and its resumption.
+RESUMABLE_CHANGES = {"total_env_steps", "checkpoint_every", "log_every", "progress", "torch_threads",
+                     "stop_at_curriculum_end"}
+
+
+class TrainingDiverged(FloatingPointError):
+    """A loss or gradient became NaN or infinite; the run stopped."""
+
+
+# ============================================================ value normaliser
+class ValueNorm:
+    """Running mean and variance of the value targets (MAPPO's ValueNorm, without PopArt).
+
+    The critic predicts ``(return - mean) / std``; the statistics are
+    exponential moving averages of the batch mean and mean square, debiased
+    like Adam's moments. Disabled, it is the identity.
+    """
+
+    def __init__(self, beta: float, enabled: bool = True, epsilon: float = 1e-5):
+        self.beta, self.enabled, self.epsilon = beta, enabled, epsilon
+        self.running_mean = self.running_mean_sq = self.debiasing = 0.0
+
+    def update(self, values: torch.Tensor) -> None:
+        if not self.enabled:
+            return
+        values = values.double()
+        b = self.beta
+        self.running_mean = b * self.running_mean + (1 - b) * values.mean().item()
+        self.running_mean_sq = b * self.running_mean_sq + (1 - b) * values.square().mean().item()
+        self.debiasing = b * self.debiasing + (1 - b)
+
+    def mean_std(self) -> tuple[float, float]:
+        if not self.enabled or self.debiasing == 0.0:
+            return 0.0, 1.0
+        d = max(self.debiasing, self.epsilon)
+        mean = self.running_mean / d
+        var = max(self.running_mean_sq / d - mean * mean, 1e-2)
+        return mean, math.sqrt(var)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        mean, std = self.mean_std()
+        return (x - mean) / std
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        mean, std = self.mean_std()
+        return x * std + mean
+
+    def state_dict(self) -> dict:
+        return {"running_mean": self.running_mean, "running_mean_sq": self.running_mean_sq,
+                "debiasing": self.debiasing}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.running_mean, self.running_mean_sq = state["running_mean"], state["running_mean_sq"]
+        self.debiasing = state["debiasing"]
+
+
+# ============================================================ curriculum (paper 5.1)
+@dataclasses.dataclass
+class Curriculum:
+    """The episode step limit: starts at ``start``, grows by ``increment`` when the best
+    episode return has not improved for ``patience`` consecutive episodes, up to ``maximum``.
+    ``reset_best`` forgets the best return at each growth."""
+
+    start: int = 10
+    increment: int = 10
+    maximum: int = 260
+    patience: int = 200
+    reset_best: bool = False
+    limit: int = 0
+    best_return: float = -math.inf
+    since_best: int = 0
+
+    def __post_init__(self):
+        self.limit = self.limit or self.start
+
+    def observe(self, episode_return: float) -> bool:
+        """Count one finished episode (its team return); True when the limit grew."""
+        if episode_return > self.best_return:
+            self.best_return, self.since_best = float(episode_return), 0
+            return False
+        self.since_best += 1
+        if self.since_best >= self.patience and self.limit < self.maximum:
+            self.limit = min(self.limit + self.increment, self.maximum)
+            self.since_best = 0
+            if self.reset_best:
+                self.best_return = -math.inf
+            return True
+        return False
+
+    @property
+    def finished(self) -> bool:
+        """At the largest limit, and ``patience`` episodes there without a new best."""
+        return self.limit >= self.maximum and self.since_best >= self.patience
+
+    def state_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def load_state_dict(self, state: dict) -> None:
+        for key, value in state.items():
+            setattr(self, key, value)
+
+
+# ============================================================ advantages (eq. 14, GAE)
+def compute_gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_value: torch.Tensor,
+                gamma: float, gae_lambda: float) -> torch.Tensor:
+    """Generalised advantage estimates.
+
+    Args:
+        rewards, values: float [T, ...]: reward after step t and V(s_t).
+        dones: [T, ...] broadcastable to rewards: 1 where the episode ended
+            with step t (no bootstrapping across it; truncated episodes carry
+            their bootstrap inside ``rewards``).
+        next_value: [...] V of the observation after the last step.
+    Returns:
+        advantages float [T, ...]. With ``gae_lambda = 1`` and no episode end,
+        ``A_t = r_t + gamma r_{t+1} + ... + gamma^{T-1-t} r_{T-1} + gamma^{T-t} V(s_T) - V(s_t)``,
+        the paper's eq. 14.
+    """
+    advantages = torch.zeros_like(rewards)
+    running = torch.zeros_like(next_value)
+    following = next_value
+    for t in reversed(range(rewards.shape[0])):
+        carry = 1.0 - dones[t].to(rewards.dtype)
+        delta = rewards[t] + gamma * following * carry - values[t]
+        running = delta + gamma * gae_lambda * carry * running
+        advantages[t] = running
+        following = values[t]
+    return advantages
+
+
+# ============================================================ losses (eq. 16, 17)
+def policy_loss(new_logprob: torch.Tensor, old_logprob: torch.Tensor, advantages: torch.Tensor,
+                clip: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Clipped surrogate (eq. 16), negated for minimisation; returns (loss, ratio)."""
+    ratio = torch.exp(new_logprob - old_logprob)
+    surrogate = torch.minimum(ratio * advantages, ratio.clamp(1.0 - clip, 1.0 + clip) * advantages)
+    return -surrogate.mean(), ratio
+
+
+def value_loss(new_value: torch.Tensor, old_value: torch.Tensor, target: torch.Tensor,
+               value_clip: float) -> torch.Tensor:
+    """Clipped value loss (eq. 17); all three in the normaliser's units. ``value_clip=0``: plain MSE."""
+    unclipped = (new_value - target).square()
+    if value_clip <= 0:
+        return unclipped.mean()
+    clipped = old_value + (new_value - old_value).clamp(-value_clip, value_clip)
+    return torch.maximum(unclipped, (clipped - target).square()).mean()
+
+
+# ============================================================ environment state (exact resume)
+# Simulator tensors that hold the map pool, not a world's state.
+_CONSTANT_SIM_TENSORS = {"pool", "free_cells", "seeable_cells"}
+
+
+def env_state_dict(env) -> dict:
+    """Copies of every per-environment tensor of ``env`` and its simulator.
+
+    Everything batched (first dimension B) is state: positions, maps,
+    pheromone, targets, seeds and episode counters, the observation buffers,
+    episode sums. The map pool is left out (rebuilt from the config).
+    """
+    batch = env.batch_size
+
+    def batched(owner, skip=()):
+        return {name: value.clone() for name, value in vars(owner).items()
+                if isinstance(value, torch.Tensor) and value.dim() > 0 and value.shape[0] == batch
+                and name not in skip}
+
+    return {"sim": batched(env.sim, _CONSTANT_SIM_TENSORS), "env": batched(env), "max_steps": env.config.max_steps}
+
+
+def load_env_state_dict(env, state: dict) -> None:
+    """Restore :func:`env_state_dict` in place (views of the tensors stay valid)."""
+    for owner, saved in ((env.sim, state["sim"]), (env, state["env"])):
+        for name, value in saved.items():
+            target = getattr(owner, name, None)
+            if not isinstance(target, torch.Tensor) or target.shape != value.shape:
+                raise ValueError(
+                    f"checkpoint environment tensor {name!r} {tuple(value.shape)} does not fit this env "
+                    f"({None if target is None else tuple(target.shape)}); was the world config changed?"
+                )
+            target.copy_(value)
+    env.config.max_steps = state["max_steps"]
+
+
+# ============================================================ checkpoints
+def save_atomic(obj, path: Path) -> None:
+    """torch.save to a temporary file in the same folder, fsync, then rename over ``path``."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as handle:
+        torch.save(obj, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)
+    finally:
+        os.close(directory)
+
+
+# ============================================================ run folder and logging
+def run_config_yaml(train_cfg: TrainConfig, world_cfg: WorldConfig) -> str:
+    """The resolved config of a run, as written to ``config.yaml``."""
+    return OmegaConf.to_yaml(OmegaConf.create({"train": OmegaConf.structured(train_cfg),
+                                               "world": OmegaConf.structured(world_cfg)}))
+
+
+def _check_resumable(run_dir: Path, train_cfg: TrainConfig, world_cfg: WorldConfig) -> None:
+    saved = OmegaConf.load(run_dir / CONFIG_NAME)
+    now = OmegaConf.create(run_config_yaml(train_cfg, world_cfg))
+    changed = []
+    for section in ("train", "world"):
+        old, new = OmegaConf.to_container(saved[section]), OmegaConf.to_container(now[section])
+        for key in sorted(set(old) | set(new)):
+            if old.get(key) != new.get(key) and not (section == "train" and key in RESUMABLE_CHANGES):
+                changed.append(f"{section}.{key}: {old.get(key)!r} -> {new.get(key)!r}")
+    if changed:
+        raise ValueError(
+            f"cannot resume {run_dir}: the config differs from its config.yaml in {'; '.join(changed)}. "
+            f"Only train.{{{', '.join(sorted(RESUMABLE_CHANGES))}}} may change on resume."
+        )
+
+
+METRIC_FIELDS = (
+    "update", "env_steps", "agent_steps", "wall_time", "agent_steps_per_s",
+    "episodes", "episode_return", "episode_length", "success_rate", "targets_found",
+    "curriculum_limit", "best_return",
+    "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance",
+    "grad_norm_actor", "grad_norm_critic", "lr", "value_mean", "value_std",
+    "share_simulator", "share_rollout_forward", "share_update",
+    "seconds_simulator", "seconds_rollout_forward", "seconds_update",
+)
+
+
+class RunLog:
+    """metrics.csv rows and TensorBoard scalars, one per logged update."""
+
+    def __init__(self, run_dir: Path, resume_after: int | None):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.path = run_dir / METRICS_NAME
+        if resume_after is not None and self.path.exists():
+            # Rows written after the checkpoint are redone by the resumed run.
+            with open(self.path, newline="") as handle:
+                rows = [row for row in csv.DictReader(handle) if int(row["update"]) <= resume_after]
+        else:
+            rows = []
+        with open(self.path, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, METRIC_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+        purge = None if resume_after is None else resume_after + 1
+        self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=purge)
+
+    def write(self, row: dict) -> None:
+        with open(self.path, "a", newline="") as handle:
+            csv.DictWriter(handle, METRIC_FIELDS).writerow(
+                {key: ("" if isinstance(value, float) and math.isnan(value) else value) for key, value in row.items()})
+        for key, value in row.items():
+            if key != "update" and isinstance(value, (int, float)) and not math.isnan(value):
+                self.writer.add_scalar(key, value, row["update"])
+        self.writer.flush()
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def keep_freed_memory() -> None:
+    """Let glibc reuse freed large blocks instead of returning them to the OS.
+
+    By default every allocation over 32 MB (a minibatch's float maps) is a
+    fresh mmap whose pages fault in one by one: about a fifth of the update's
+    time. Raising the mmap and trim thresholds keeps such blocks in the heap
+    for the next minibatch. A no-op where glibc is not the C library.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        libc.mallopt(m_mmap_threshold, 1 << 30)
+        libc.mallopt(m_trim_threshold, 1 << 30)
+    except (OSError, AttributeError):
+        pass
+
+
+def default_env_factory(world_cfg: WorldConfig, batch_size: int):
+    """PilocEnv on the dungeon train split."""
+    from piloc.env import PilocEnv
+    from piloc.maps import load_dungeon
+
+    return PilocEnv(world_cfg, load_dungeon("train", world_cfg.map_size), batch_size=batch_size)
+
+
+def _mean(values) -> float:
+    return float(np.mean(values)) if len(values) else math.nan
+
+
+def sample_actions(logits: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Categorical samples int64 [E, U] and their log-probabilities from logits [E, U, 4]."""
+    log_probs = F.log_softmax(logits, dim=-1)
+    flat = torch.multinomial(log_probs.exp().reshape(-1, logits.shape[-1]), 1, generator=generator)
+    actions = flat.reshape(logits.shape[:-1])
+    return actions, log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+
+def _check_finite(update: int, where: str, values: dict, checkpoint: str) -> None:
+    values = {name: float(value.detach()) if isinstance(value, torch.Tensor) else float(value)
+              for name, value in values.items()}
+    bad = {name: value for name, value in values.items() if not math.isfinite(value)}
+    if bad:
+        listing = ", ".join(f"{name}={value}" for name, value in bad.items())
+        raise TrainingDiverged(
+            f"training diverged in update {update} ({where}): {listing}. The run stopped; "
+            f"{checkpoint}. Lower train.lr / train.critic_lr, check the rewards for NaN or huge values, "
+            "then resume or restart."
+        )
+
+
+# ============================================================ training
+def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool = False,
+          env_factory: Callable | None = None, on_update: Callable[[int, dict], None] | None = None) -> dict:
+    """Train MAPPO; write config.yaml, metrics.csv, TensorBoard logs and checkpoints to ``run_dir``.
+
+    Args:
+        train_cfg, world_cfg: settings (the curriculum overrides ``max_steps``).
+        run_dir: the run folder; created if missing. A folder that already
+            holds a checkpoint needs ``resume=True``.
+        resume: continue from ``run_dir``'s checkpoint.
+        env_factory: ``(world_cfg, batch_size) -> PilocEnv``; default: the
+            dungeon train split.
+        on_update: called as ``on_update(update, metrics_row)`` after each
+            update's checkpoint; an exception there ends the run.
+    Returns:
+        the last metrics row.
+    Raises:
+        TrainingDiverged when a loss or gradient is NaN/inf (the last good
+        checkpoint stays in place).
+    """
+    cfg = copy.deepcopy(train_cfg).validate()
+    world = copy.deepcopy(world_cfg).validate()
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint_path = run_dir / CHECKPOINT_NAME
+    if resume:
+        if not checkpoint_path.exists():
+            raise FileNotFoundError(f"cannot resume: {checkpoint_path} does not exist")
+        _check_resumable(run_dir, cfg, world)
+    elif checkpoint_path.exists():
+        raise FileExistsError(f"{run_dir} already holds a run ({CHECKPOINT_NAME}); resume it or pick another run_dir")
+    (run_dir / CONFIG_NAME).write_text(run_config_yaml(cfg, world))
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(cfg.torch_threads)
+    keep_freed_memory()
+    try:
+        return _train(cfg, world, run_dir, resume, env_factory, on_update)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, env_factory, on_update) -> dict:
+    """The training loop of :func:`train`, after the run folder is checked."""
+    checkpoint_path = run_dir / CHECKPOINT_NAME
+
+    # ---------------------------------------------------------------- seeding
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed % 2**32)
+    torch.manual_seed(cfg.seed)
+    sampler = torch.Generator().manual_seed(cfg.seed + 1)  # actions and minibatch order
+
+    # ---------------------------------------------------------------- env, network, optimiser
+    curriculum = Curriculum(cfg.curriculum_start, cfg.curriculum_increment, cfg.curriculum_max,
+                            cfg.curriculum_patience, cfg.curriculum_reset_best)
+    # The env gets its own copy of the world config: the curriculum rewrites its max_steps.
+    env = (env_factory or default_env_factory)(copy.deepcopy(world), cfg.num_envs)
+    if env.batch_size != cfg.num_envs:
+        raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")
+    env.config.max_steps = curriculum.limit if cfg.curriculum else world.max_steps
+    obs = env.reset(seed=cfg.seed)
+    B, U = env.batch_size, env.n_agents
+    model = ActorCritic.for_observation(obs, world.pheromone_max, cfg.network)
+    optimizer = torch.optim.Adam([
+        {"params": model.actor.parameters(), "lr": cfg.lr},
+        {"params": model.critic.parameters(), "lr": cfg.critic_lr},
+    ], eps=cfg.adam_eps)
+    value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
+    update, start_update = 0, 0
+    if resume:
+        checkpoint = torch.load(checkpoint_path, weights_only=False)
+        model.load_state_dict(checkpoint["model"])
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        value_norm.load_state_dict(checkpoint["value_norm"])
+        curriculum.load_state_dict(checkpoint["curriculum"])
+        load_env_state_dict(env, checkpoint["env"])
+        rng = checkpoint["rng"]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(rng["numpy"])
+        random.setstate(rng["python"])
+        sampler.set_state(rng["sampler"])
+        update = start_update = checkpoint["update"]
+    last_good = "no checkpoint was written yet"
+    if resume:
+        last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
+    network_info = {"grid_shape": tuple(obs["grid"].shape[-3:]),
+                    "window": None if "pheromone" not in obs else obs["pheromone"].shape[-1],
+                    "pheromone_scale": world.pheromone_max, "config": dataclasses.asdict(cfg.network)}
+
+    # ---------------------------------------------------------------- rollout storage (uint8 maps)
+    T = cfg.rollout_length
+    keys = [key for key in ("grid", "pheromone", "state") if key in obs]
+    storage = {key: torch.zeros((T, *obs[key].shape), dtype=obs[key].dtype) for key in keys}
+    actions = torch.zeros((T, B, U), dtype=torch.int64)
+    logprobs, values, rewards = (torch.zeros((T, B, U)) for _ in range(3))
+    dones = torch.zeros((T, B))
+
+    log = RunLog(run_dir, start_update if resume else None)
+    total_updates = cfg.total_updates
+    bar = None
+    if cfg.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_updates, initial=start_update, unit="update", dynamic_ncols=True)
+    recent_returns, recent_success = deque(maxlen=100), deque(maxlen=100)
+    window = {"returns": [], "lengths": [], "success": [], "targets": []}
+    timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
+    wall_start, row = time.perf_counter(), {}
+
+    def network_inputs(source, index=None):
+        picked = {key: (source[key] if index is None else source[key][index]) for key in keys}
+        return picked["grid"], picked.get("pheromone"), picked.get("state")
+
+    try:
+        while update < total_updates:
+            update += 1
+            if cfg.anneal_lr:
+                fraction = 1.0 - (update - 1) / total_updates
+                optimizer.param_groups[0]["lr"] = fraction * cfg.lr
+                optimizer.param_groups[1]["lr"] = fraction * cfg.critic_lr
+            model.eval()
+
+            # ============================================================ rollout
+            for t in range(T):
+                tick = time.perf_counter()
+                for key in keys:
+                    storage[key][t].copy_(obs[key])
+                grid, pheromone, state = network_inputs(storage, t)
+                with torch.no_grad():
+                    step_actions, step_logprob = sample_actions(model.logits(grid, pheromone), sampler)
+                    values[t] = value_norm.denormalize(model.value(grid, pheromone, state))
+                actions[t], logprobs[t] = step_actions, step_logprob
+                tock = time.perf_counter()
+                obs, reward, terminated, truncated, info = env.step(step_actions)
+                timers["simulator"] += time.perf_counter() - tock
+                timers["rollout_forward"] += tock - tick
+                rewards[t] = reward
+                dones[t] = (terminated | truncated).float()
+                final = info.get("final")
+                if final is not None:
+                    ids = final["env_ids"]
+                    cut = truncated[ids]
+                    if bool(cut.any()):
+                        # Bootstrap truncated episodes with V(final observation).
+                        tick = time.perf_counter()
+                        last = {key: final["observation"][key][cut] for key in keys}
+                        with torch.no_grad():
+                            tail = value_norm.denormalize(model.value(*network_inputs(last)))
+                        rewards[t, ids[cut]] += cfg.gamma * tail
+                        timers["rollout_forward"] += time.perf_counter() - tick
+                    team_returns = final["episode_return"].sum(dim=1).tolist()
+                    success = terminated[ids].tolist()
+                    window["returns"] += team_returns
+                    window["lengths"] += final["episode_length"].tolist()
+                    window["success"] += success
+                    window["targets"] += final["targets_found"].tolist()
+                    recent_returns.extend(team_returns)
+                    recent_success.extend(success)
+                    if cfg.curriculum:
+                        before = curriculum.limit
+                        for episode_return in team_returns:
+                            curriculum.observe(episode_return)
+                        env.config.max_steps = curriculum.limit
+                        if bar is not None and curriculum.limit != before:
+                            bar.write(f"update {update}: episode step limit {before} -> {curriculum.limit} "
+                                      f"(best team return {curriculum.best_return:.2f})")
+
+            # ============================================================ advantages
+            tick = time.perf_counter()
+            grid, pheromone, state = network_inputs(obs)
+            with torch.no_grad():
+                next_value = value_norm.denormalize(model.value(grid, pheromone, state))
+            advantages = compute_gae(rewards, values, dones[:, :, None], next_value, cfg.gamma, cfg.gae_lambda)
+            returns = advantages + values
+            value_norm.update(returns)
+            if cfg.normalize_advantages:
+                advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+            # ============================================================ update
+            model.train()
+            n_samples = T * B
+            flat = {key: storage[key].reshape(n_samples, *storage[key].shape[2:]) for key in keys}
+            flat_actions, flat_logprobs = actions.reshape(n_samples, U), logprobs.reshape(n_samples, U)
+            flat_advantages = advantages.reshape(n_samples, U)
+            flat_targets = value_norm.normalize(returns).reshape(n_samples, U)
+            flat_old_values = value_norm.normalize(values).reshape(n_samples, U)
+            stats = {"policy_loss": [], "value_loss": [], "entropy": [], "approx_kl": [], "clip_fraction": [],
+                     "grad_norm_actor": [], "grad_norm_critic": []}
+            for epoch in range(cfg.epochs):
+                order = torch.randperm(n_samples, generator=sampler)
+                for batch in order.tensor_split(cfg.minibatches):
+                    grid, pheromone, state = network_inputs(flat, batch)
+                    log_probs = F.log_softmax(model.logits(grid, pheromone), dim=-1)
+                    new_logprob = log_probs.gather(-1, flat_actions[batch].unsqueeze(-1)).squeeze(-1)
+                    entropy = -(log_probs.exp() * log_probs).sum(-1).mean()
+                    pg_loss, ratio = policy_loss(new_logprob, flat_logprobs[batch], flat_advantages[batch], cfg.clip)
+                    v_loss = value_loss(model.value(grid, pheromone, state), flat_old_values[batch],
+                                        flat_targets[batch], cfg.value_clip)
+                    loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
+                    _check_finite(update, f"epoch {epoch + 1}", {"policy_loss": pg_loss, "value_loss": v_loss,
+                                                                  "entropy": entropy}, last_good)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    norm_actor = torch.nn.utils.clip_grad_norm_(model.actor.parameters(), cfg.max_grad_norm)
+                    norm_critic = torch.nn.utils.clip_grad_norm_(model.critic.parameters(), cfg.max_grad_norm)
+                    _check_finite(update, f"epoch {epoch + 1} gradients",
+                                  {"grad_norm_actor": norm_actor, "grad_norm_critic": norm_critic}, last_good)
+                    optimizer.step()
+                    with torch.no_grad():
+                        log_ratio = new_logprob - flat_logprobs[batch]
+                        stats["approx_kl"].append(((ratio - 1) - log_ratio).mean().item())
+                        stats["clip_fraction"].append(((ratio - 1.0).abs() > cfg.clip).float().mean().item())
+                    for key, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy),
+                                       ("grad_norm_actor", norm_actor), ("grad_norm_critic", norm_critic)):
+                        stats[key].append(float(value.detach()) if isinstance(value, torch.Tensor) else float(value))
+            bad = [name for name, p in model.named_parameters() if not bool(torch.isfinite(p).all())]
+            if bad:
+                _check_finite(update, "after the optimiser step", {f"weights of {bad[0]}": math.nan}, last_good)
+            timers["update"] += time.perf_counter() - tick
+
+            # ============================================================ log
+            env_steps = update * cfg.steps_per_update
+            if update % cfg.log_every == 0 or update == total_updates:
+                elapsed = time.perf_counter() - wall_start
+                done_steps = (update - start_update) * cfg.steps_per_update * U
+                busy = sum(timers.values()) or 1.0
+                flat_values, flat_returns = values.flatten(), returns.flatten()
+                variance = flat_returns.var().item()
+                mean, std = value_norm.mean_std()
+                row = {
+                    "update": update, "env_steps": env_steps, "agent_steps": env_steps * U,
+                    "wall_time": round(elapsed, 3), "agent_steps_per_s": done_steps / max(elapsed, 1e-9),
+                    "episodes": len(window["returns"]), "episode_return": _mean(window["returns"]),
+                    "episode_length": _mean(window["lengths"]), "success_rate": _mean(window["success"]),
+                    "targets_found": _mean(window["targets"]), "curriculum_limit": env.config.max_steps,
+                    "best_return": curriculum.best_return if math.isfinite(curriculum.best_return) else math.nan,
+                    **{key: _mean(value) for key, value in stats.items()},
+                    "explained_variance": (1.0 - (flat_returns - flat_values).var().item() / variance)
+                    if variance > 0 else math.nan,
+                    "lr": optimizer.param_groups[0]["lr"], "value_mean": mean, "value_std": std,
+                    **{f"share_{key}": value / busy for key, value in timers.items()},
+                    **{f"seconds_{key}": value for key, value in timers.items()},
+                }
+                log.write(row)
+                window = {key: [] for key in window}
+                if bar is not None:
+                    bar.set_postfix({"steps/s": f"{row['agent_steps_per_s']:.0f}",
+                                     "return": f"{_mean(recent_returns):.1f}",
+                                     "success": f"{_mean(recent_success):.2f}",
+                                     "limit": env.config.max_steps}, refresh=False)
+
+            # ============================================================ checkpoint
+            finished = cfg.curriculum and cfg.stop_at_curriculum_end and curriculum.finished
+            if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
+                save_atomic({
+                    "update": update, "env_steps": env_steps,
+                    "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                    "value_norm": value_norm.state_dict(), "curriculum": curriculum.state_dict(),
+                    "env": env_state_dict(env),
+                    "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                            "python": random.getstate(), "sampler": sampler.get_state()},
+                    "network": network_info,
+                    "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
+                }, checkpoint_path)
+                save_atomic(policy_file(model, network_info), run_dir / POLICY_NAME)
+                last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
+            if bar is not None:
+                bar.update(1)
+            if on_update is not None:
+                on_update(update, row)
+            if finished:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+        log.close()
+    return row

@@ -1,0 +1,67 @@
+"""Trained policies for evaluation: load a run's ``policy.pt`` (or ``checkpoint.pt``) and act.
+
+The evaluator's contract (``piloc.eval.policies``): ``load_policy(path)``
+returns an object with ``act(observation, deterministic) -> int64 [B, U]``.
+Only the actor acts; agents decide from their own observation (decentralised
+execution), so ``state`` is never read here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from piloc.train.config import NetworkConfig
+from piloc.train.network import ActorCritic
+
+
+def policy_file(model: ActorCritic, network_info: dict) -> dict:
+    """The contents of ``policy.pt``: how to build the network, and its weights."""
+    return {"network": network_info, "model": model.state_dict()}
+
+
+def load_model(path, map_location: str = "cpu") -> ActorCritic:
+    """The :class:`ActorCritic` saved in a ``policy.pt`` or ``checkpoint.pt`` file, in eval mode."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no policy file at {path}; a run folder holds policy.pt and checkpoint.pt")
+    saved = torch.load(path, map_location=map_location, weights_only=False)
+    if not isinstance(saved, dict) or "network" not in saved or "model" not in saved:
+        raise ValueError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
+    net = saved["network"]
+    model = ActorCritic(tuple(net["grid_shape"]), net["window"], net["pheromone_scale"],
+                        NetworkConfig(**net["config"]))
+    model.load_state_dict(saved["model"])
+    return model.eval()
+
+
+class TrainedPolicy:
+    """The shared actor acting for every agent of a batch.
+
+    Args:
+        model: a trained :class:`ActorCritic`.
+        seed: seeds the sampling of non-deterministic actions.
+    """
+
+    def __init__(self, model: ActorCritic, seed: int = 0):
+        self.model = model
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def act(self, observation: dict[str, torch.Tensor], deterministic: bool = True) -> torch.Tensor:
+        """int64 [B, U] actions for an env observation (``grid`` [B, U, 3, N, N], ``pheromone``).
+
+        ``deterministic``: the most probable action; otherwise a sample of the
+        actor's Categorical distribution.
+        """
+        with torch.no_grad():
+            logits = self.model.logits(observation["grid"], observation.get("pheromone"))
+        if deterministic:
+            return logits.argmax(dim=-1)
+        probabilities = torch.softmax(logits, dim=-1).reshape(-1, logits.shape[-1])
+        return torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])
+
+
+def load_policy(path, seed: int = 0) -> TrainedPolicy:
+    """The evaluator's entry point: a :class:`TrainedPolicy` from a policy or checkpoint file."""
+    return TrainedPolicy(load_model(path), seed)

@@ -1,0 +1,316 @@
+"""The MAPPO trainer: run folder, exact resume, NaN guard, curriculum, GAE, IPPO switch, learning."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from piloc.env import PilocEnv
+from piloc.sim.config import WorldConfig
+from piloc.train import mappo
+from piloc.train.config import NetworkConfig, TrainConfig
+from piloc.train.mappo import Curriculum, TrainingDiverged, compute_gae, train
+from piloc.train.network import ActorCritic
+from piloc.train.policy import load_model, load_policy
+
+# Four rooms joined by doors: random walks bump into walls and miss targets.
+FOUR_ROOMS = """
+############
+#....#.....#
+#....#.....#
+#..........#
+#....#.....#
+###.####.###
+#....#.....#
+#....#.....#
+#..........#
+#....#.....#
+#....#.....#
+############
+"""
+MAPS = np.array([[c == "." for c in line] for line in FOUR_ROOMS.strip().splitlines()])[None]
+WORLD = WorldConfig(map_size=12, n_targets=2, max_steps=30)
+TINY_NET = NetworkConfig(patch=2, conv_channels=(8, 8), mixed_channels=8, mixed_positions=4,
+                         pheromone_channels=(4, 4), pheromone_positions=4, hidden=32)
+
+
+def tiny_env(world, batch_size):
+    return PilocEnv(world, MAPS, batch_size=batch_size)
+
+
+def tiny_config(**changes) -> TrainConfig:
+    values = dict(total_env_steps=4 * 8 * 4, num_envs=4, rollout_length=8, epochs=2, minibatches=2,
+                  checkpoint_every=1, progress=False, torch_threads=1, network=TINY_NET,
+                  curriculum_start=4, curriculum_increment=4, curriculum_max=12, curriculum_patience=3)
+    values.update(changes)
+    return TrainConfig(**values)
+
+
+def test_a_smoke_run_writes_config_metrics_checkpoint_and_tensorboard(tmp_path):
+    row = train(tiny_config(), WORLD, tmp_path / "run", env_factory=tiny_env)
+    run = tmp_path / "run"
+    assert (run / "config.yaml").read_text().startswith("train:")
+    with open(run / "metrics.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
+    assert row["update"] == 4 and row["agent_steps"] == 4 * 8 * 4 * 2
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    checkpoint = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert checkpoint["update"] == 4
+    assert {"model", "optimizer", "value_norm", "curriculum", "env", "rng"} <= set(checkpoint)
+    assert not list(run.glob(".*.tmp")), "the atomic write leaves no temporary file"
+    policy = load_policy(run / "policy.pt")
+    observation = tiny_env(WORLD, 3).reset(seed=0)
+    actions = policy.act(observation, deterministic=True)
+    assert actions.shape == (3, 2) and actions.dtype == torch.int64
+    assert torch.equal(actions, policy.act(observation, deterministic=True))
+
+
+def test_a_finished_run_folder_is_not_overwritten_without_resume(tmp_path):
+    train(tiny_config(total_env_steps=32), WORLD, tmp_path, env_factory=tiny_env)
+    with pytest.raises(FileExistsError, match="resume"):
+        train(tiny_config(total_env_steps=32), WORLD, tmp_path, env_factory=tiny_env)
+
+
+class Killed(Exception):
+    pass
+
+
+def test_resuming_after_a_kill_gives_identical_weights(tmp_path):
+    config = tiny_config(total_env_steps=4 * 8 * 6)
+    train(config, WORLD, tmp_path / "straight", env_factory=tiny_env)
+
+    def kill_after_three(update, row):
+        if update == 3:
+            raise Killed
+
+    with pytest.raises(Killed):
+        train(config, WORLD, tmp_path / "resumed", env_factory=tiny_env, on_update=kill_after_three)
+    train(config, WORLD, tmp_path / "resumed", resume=True, env_factory=tiny_env)
+
+    straight = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)
+    resumed = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=False)
+    assert resumed["update"] == straight["update"] == 6
+    assert straight["curriculum"]["limit"] > config.curriculum_start, "the curriculum moved during the test"
+    for name, weight in straight["model"].items():
+        assert torch.equal(weight, resumed["model"][name]), name
+    for name, tensor in straight["env"]["sim"].items():
+        assert torch.equal(tensor, resumed["env"]["sim"][name]), name
+    with open(tmp_path / "resumed" / "metrics.csv") as handle:
+        assert [int(r["update"]) for r in csv.DictReader(handle)] == [1, 2, 3, 4, 5, 6]
+
+
+def test_resuming_with_a_changed_config_names_the_key(tmp_path):
+    train(tiny_config(total_env_steps=32), WORLD, tmp_path, env_factory=tiny_env)
+    with pytest.raises(ValueError, match=r"train\.lr"):
+        train(tiny_config(total_env_steps=64, lr=1e-3), WORLD, tmp_path, resume=True, env_factory=tiny_env)
+
+
+def test_a_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    real_loss, calls = mappo.policy_loss, []
+    per_update = 2 * 2  # epochs * minibatches
+
+    def poisoned(*args):
+        calls.append(1)
+        loss, ratio = real_loss(*args)
+        return (loss * math.nan if len(calls) > 2 * per_update else loss), ratio
+
+    monkeypatch.setattr(mappo, "policy_loss", poisoned)
+    with pytest.raises(TrainingDiverged, match=r"update 3 .*policy_loss=nan.*checkpoint.*update 2"):
+        train(tiny_config(), WORLD, tmp_path, env_factory=tiny_env)
+    checkpoint = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert checkpoint["update"] == 2
+    assert all(bool(torch.isfinite(w).all()) for w in checkpoint["model"].values())
+
+
+def test_an_infinite_learning_rate_is_caught_before_any_checkpoint(tmp_path):
+    with pytest.raises(TrainingDiverged, match="no checkpoint was written yet"):
+        train(tiny_config(lr=math.inf), WORLD, tmp_path, env_factory=tiny_env)
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_the_curriculum_grows_by_ten_after_m_episodes_without_a_new_best_and_stops_at_260():
+    curriculum = Curriculum(start=10, increment=10, maximum=260, patience=3)
+    assert curriculum.limit == 10
+    curriculum.observe(5.0)                      # a new best
+    assert [curriculum.observe(1.0) for _ in range(3)] == [False, False, True]
+    assert curriculum.limit == 20
+    curriculum.observe(1.0)
+    curriculum.observe(6.0)                      # a new best restarts the count
+    curriculum.observe(1.0)
+    curriculum.observe(1.0)
+    assert curriculum.limit == 20
+    for _ in range(3 * 40):
+        curriculum.observe(0.0)
+    assert curriculum.limit == 260 and curriculum.finished
+
+
+def test_a_curriculum_that_resets_its_best_waits_for_a_plateau_at_each_limit():
+    curriculum = Curriculum(start=10, increment=10, maximum=260, patience=2, reset_best=True)
+    for episode_return in (5.0, 1.0, 1.0):
+        curriculum.observe(episode_return)
+    assert curriculum.limit == 20
+    curriculum.observe(-3.0)                     # the first episode at 20 is the new best
+    curriculum.observe(-4.0)
+    assert curriculum.limit == 20
+    curriculum.observe(-4.0)
+    assert curriculum.limit == 30
+
+
+def test_gae_with_lambda_one_is_the_papers_truncated_return_estimator():
+    gamma, T = 0.9, 4
+    rewards = torch.tensor([1.0, -2.0, 0.5, 3.0])
+    values = torch.tensor([0.3, 0.1, -0.4, 0.8])
+    next_value = torch.tensor(2.0)
+    advantages = compute_gae(rewards, values, torch.zeros(T), next_value, gamma, 1.0)
+    for t in range(T):
+        # eq. 14: -V(s_t) + r_t + gamma r_{t+1} + ... + gamma^{T-t} V(s_T)
+        expected = -values[t] + sum(gamma ** (k - t) * rewards[k] for k in range(t, T)) + gamma ** (T - t) * next_value
+        assert advantages[t].item() == pytest.approx(expected.item(), rel=1e-6)
+
+
+def test_gae_does_not_bootstrap_across_an_episode_end():
+    rewards, values = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 5.0])
+    advantages = compute_gae(rewards, values, torch.tensor([1.0, 0.0]), torch.tensor(7.0), 0.5, 0.95)
+    assert advantages[0].item() == pytest.approx(1.0)            # r_0 - V(s_0), nothing after the end
+    assert advantages[1].item() == pytest.approx(1.0 + 0.5 * 7.0 - 5.0)
+
+
+def _observation(batch=3, agents=2, size=12, pheromone=True, seed=0):
+    generator = torch.Generator().manual_seed(seed)
+    observation = {
+        "grid": torch.randint(0, 256, (batch, agents, 3, size, size), dtype=torch.uint8, generator=generator),
+        "state": torch.randint(0, 256, (batch, 4, size, size), dtype=torch.uint8, generator=generator),
+    }
+    if pheromone:
+        observation["pheromone"] = 10 * torch.rand(batch, agents, 11, 11, generator=generator)
+    return observation
+
+
+def test_the_ippo_critic_ignores_the_global_state():
+    observation = _observation()
+    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2, critic_input="local"))
+    other_state = torch.randint(0, 256, observation["state"].shape, dtype=torch.uint8)
+    with torch.no_grad():
+        value = model.value(observation["grid"], observation["pheromone"], observation["state"])
+        assert torch.equal(value, model.value(observation["grid"], observation["pheromone"], other_state))
+        assert torch.equal(value, model.value(observation["grid"], observation["pheromone"], None))
+
+
+def test_the_centralised_critic_reads_the_global_state_and_tells_agents_apart():
+    observation = _observation()
+    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2))
+    other_state = torch.randint(0, 256, observation["state"].shape, dtype=torch.uint8)
+    with torch.no_grad():
+        value = model.value(observation["grid"], observation["pheromone"], observation["state"])
+        assert not torch.equal(value, model.value(observation["grid"], observation["pheromone"], other_state))
+    assert value.shape == (3, 2) and not torch.equal(value[:, 0], value[:, 1])
+
+
+def test_the_network_works_without_a_pheromone_observation_and_leaves_inputs_untouched():
+    observation = _observation(pheromone=False, size=60)
+    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig())
+    assert model.actor.encoder.pheromone is None
+    before = {key: value.clone() for key, value in observation.items()}
+    with torch.no_grad():
+        assert model.logits(observation["grid"], None).shape == (3, 2, 4)
+        assert model.value(observation["grid"], None, observation["state"]).shape == (3, 2)
+    for key, value in observation.items():
+        assert torch.equal(value, before[key])
+
+
+def test_config_overrides_are_checked():
+    from piloc.train.cli import load_run_config
+
+    train_cfg, world_cfg = load_run_config(["train.num_envs=8", "world.n_agents=3", "train.network.hidden=16"])
+    assert (train_cfg.num_envs, world_cfg.n_agents, train_cfg.network.hidden) == (8, 3, 16)
+    with pytest.raises(ValueError, match="num_envs"):
+        load_run_config(["train.num_env=8"])
+    with pytest.raises(ValueError, match="critic_input"):
+        load_run_config(["train.network.critic_input=everything"])
+
+
+def _mean_return(policy, batch=64, seed=12345):
+    env = PilocEnv(WORLD, MAPS, batch_size=batch, autoreset=False)
+    observation = env.reset(seed=seed)
+    total = torch.zeros(batch)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(WORLD.max_steps):
+        observation, reward, _, _, info = env.step(policy(observation, generator))
+        total += reward.sum(dim=1)
+    return total.mean().item(), info["targets_found"].float().mean().item()
+
+
+def test_training_beats_a_uniform_random_policy_on_a_small_map(tmp_path):
+    config = TrainConfig(total_env_steps=16 * 32 * 25, num_envs=16, rollout_length=32, lr=1e-3, critic_lr=1e-3,
+                         epochs=4, minibatches=4, curriculum=False, checkpoint_every=1000, progress=False,
+                         torch_threads=1,
+                         network=NetworkConfig(patch=2, conv_channels=(16, 16), hidden=64))
+    train(config, WORLD, tmp_path, env_factory=tiny_env)
+    policy = load_policy(tmp_path / "policy.pt")
+
+    def trained(observation, generator):
+        return policy.act(observation, deterministic=False)
+
+    def uniform(observation, generator):
+        return torch.randint(0, 4, observation["grid"].shape[:2], generator=generator)
+
+    random_return, random_found = _mean_return(uniform)
+    trained_return, trained_found = _mean_return(trained)
+    # Random walks on this map: about -44 and 1.6 targets of 2.
+    assert trained_return > random_return + 15, (trained_return, random_return)
+    assert trained_found >= random_found, (trained_found, random_found)
+
+
+def test_the_value_normaliser_round_trips_and_tracks_the_mean():
+    norm = mappo.ValueNorm(beta=0.9)
+    returns = 5.0 + 2.0 * torch.randn(1000, generator=torch.Generator().manual_seed(0))
+    norm.update(returns)
+    mean, std = norm.mean_std()
+    assert mean == pytest.approx(returns.mean().item(), rel=1e-6) and std == pytest.approx(2.0, rel=0.1)
+    assert torch.allclose(norm.denormalize(norm.normalize(returns)), returns, atol=1e-5)
+    assert mappo.ValueNorm(beta=0.9, enabled=False).normalize(returns) is not None
+    assert mappo.ValueNorm(beta=0.9, enabled=False).mean_std() == (0.0, 1.0)
+
+
+def test_the_train_command_parses_overrides_and_runs(tmp_path, monkeypatch):
+    import argparse
+
+    from piloc.train import cli
+
+    parser = argparse.ArgumentParser(prog="piloc")
+    cli.add_commands(parser.add_subparsers(dest="command"))
+    seen = {}
+
+    def fake_train(train_cfg, world_cfg, run_dir, resume=False):
+        seen.update(train=train_cfg, world=world_cfg, run_dir=run_dir, resume=resume)
+        return {}
+
+    monkeypatch.setattr(mappo, "train", fake_train)
+    args = parser.parse_args(["train", "--run-dir", str(tmp_path), "train.num_envs=8", "world.n_targets=3"])
+    assert args.handler(args) == 0
+    assert seen["train"].num_envs == 8 and seen["world"].n_targets == 3 and not seen["resume"]
+
+
+def test_the_benchmark_table_marks_each_target():
+    from piloc.train.bench import markdown_table
+
+    result = {"machine": "cpu", "config": "default", "agent_steps_per_s": 1500.0, "share_simulator": 0.2,
+              "share_rollout_forward": 0.2, "share_update": 0.55, "share_other": 0.05,
+              "forward_mflop_per_sample": 3.0, "train_mflop_per_sample": 9.0, "update_gflops": 40.0,
+              "rollout_forward_gflops": 20.0, "matmul_gflops": 100.0, "update_vs_matmul": 0.4}
+    table = markdown_table(result)
+    assert "| end-to-end training | 1,500 agent-steps/s | >= 1,000 | met |" in table
+    assert "| simulator share | 20.0% | <= 10% | MISSED |" in table
+    assert "| update / matmul | 40% | >= 35% | met |" in table
+
+
+def test_training_runs_without_the_pheromone_observation(tmp_path):
+    import dataclasses
+
+    world = dataclasses.replace(WORLD, pheromone_observation=False)
+    train(tiny_config(total_env_steps=32), world, tmp_path, env_factory=tiny_env)
+    model = load_model(tmp_path / "checkpoint.pt")
+    assert model.actor.encoder.pheromone is None
