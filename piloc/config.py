@@ -29,6 +29,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from piloc.sim.config import WorldConfig
+from piloc.train.config import TrainConfig
 
 def _config_root() -> Path:
     """The ``configs/`` folder: the checkout's when run from one, else the installed copy."""
@@ -96,8 +97,7 @@ class ExperimentConfig:
     #: Reward terms by label; each entry picks a term, a weight and parameters.
     rewards: dict[str, RewardChoice] = field(default_factory=dict)
     fallback: PluginChoice = field(default_factory=PluginChoice)
-    #: Trainer settings (schema: piloc.train.config.TrainConfig).
-    train: dict[str, Any] = field(default_factory=dict)
+    train: TrainConfig = field(default_factory=TrainConfig)
     #: Evaluation settings (schema: piloc.eval.config.EvalConfig).
     eval: dict[str, Any] = field(default_factory=dict)
 
@@ -222,6 +222,14 @@ def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, .
     except ValueError as error:
         raise ConfigError(str(error)) from error
     return config
+
+
+def train_config(config: DictConfig) -> TrainConfig:
+    """The checked :class:`TrainConfig` of an experiment config."""
+    try:
+        return OmegaConf.to_object(config.train).validate()
+    except ValueError as error:
+        raise ConfigError(str(error)) from error
 
 
 def world_config(config: DictConfig) -> WorldConfig:

@@ -276,22 +276,27 @@ def test_the_value_normaliser_round_trips_and_tracks_the_mean():
 
 
 def test_the_train_command_parses_overrides_and_runs(tmp_path, monkeypatch):
-    import argparse
+    from piloc.cli import main
 
-    from piloc.train import cli
-
-    parser = argparse.ArgumentParser(prog="piloc")
-    cli.add_commands(parser.add_subparsers(dest="command"))
     seen = {}
 
-    def fake_train(train_cfg, world_cfg, run_dir, resume=False):
-        seen.update(train=train_cfg, world=world_cfg, run_dir=run_dir, resume=resume)
+    def fake_train(train_cfg, world_cfg, run_dir, resume=False, env_factory=None, experiment=None):
+        seen.update(train=train_cfg, world=world_cfg, run_dir=run_dir, resume=resume,
+                    env=env_factory(world_cfg, train_cfg.num_envs), experiment=experiment)
         return {}
 
     monkeypatch.setattr(mappo, "train", fake_train)
-    args = parser.parse_args(["train", "--run-dir", str(tmp_path), "train.num_envs=8", "world.n_targets=3"])
-    assert args.handler(args) == 0
+    # The experiment name may stand before or after the options and overrides.
+    assert main(["train", "piloc-com", "--run-dir", str(tmp_path), "train.num_envs=8", "world.n_targets=3"]) == 0
     assert seen["train"].num_envs == 8 and seen["world"].n_targets == 3 and not seen["resume"]
+    assert seen["experiment"].comm.name == "none"  # piloc-com: trained without communication
+    assert seen["env"].batch_size == 8 and seen["env"].config.n_targets == 3
+
+
+def test_the_train_command_rejects_two_experiment_names(tmp_path):
+    from piloc.cli import main
+
+    assert main(["train", "piloc", "piloc-ph", "--run-dir", str(tmp_path)]) == 2
 
 
 def test_the_benchmark_table_marks_each_target():

@@ -7,7 +7,8 @@ that each size's resident memory is its own):
 * the numpy reference's step (on at most ``--reference-envs`` environments:
   it loops over environments in Python, so its time is linear in ``B``);
 * the floor: one plain torch copy of the bytes a step's observation holds
-  (``grid`` + ``pheromone`` + ``state``), the least any step could cost;
+  (``grid`` + ``pheromone`` + ``state``), the least any step could cost
+  (the faster of a one-thread and an all-threads copy);
 * the peak resident memory of the process.
 
 Medians over ``--steps`` timed steps after ``--warmup`` steps, with uniform
@@ -68,7 +69,12 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
         for target, source in zip(observation.values(), sources):
             target.copy_(source)
 
-    floor_time = median_seconds(copy_once, max(steps, 10))
+    # The fastest of one and all torch threads: on a shared 2-core machine a
+    # two-thread copy can wait on a busy core, which would flatter the ratio.
+    floor_time = float("inf")
+    for threads in sorted({1, os.cpu_count() or 1}):
+        torch.set_num_threads(threads)
+        floor_time = min(floor_time, median_seconds(copy_once, max(steps, 10)))
 
     reference_batch = min(batch, reference_envs)
     reference = ReferenceWorld(config, maps.grids[:200])

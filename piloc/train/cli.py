@@ -1,12 +1,15 @@
 """``piloc train``: run or resume MAPPO training.
 
-    piloc train [--run-dir DIR] [--resume] [key=value ...]
+    piloc train [EXPERIMENT] [--run-dir DIR] [--resume] [override ...]
 
-``key=value`` are OmegaConf dotlist overrides of ``train.*`` (TrainConfig)
-and ``world.*`` (WorldConfig), e.g. ``train.num_envs=64 world.n_agents=3``.
-Resuming reads the run's ``config.yaml`` first, so ``--resume`` alone
-continues the same run; overrides may then only extend it (see
-``piloc.train.mappo.RESUMABLE_CHANGES``).
+EXPERIMENT is an experiment name under ``configs/experiment`` (default
+``piloc``) or a YAML path; overrides are the project's usual ``group=choice``
+and ``dotted.key=value`` (``train.num_envs=64 world.n_agents=3
+comm=component``). The environment is built by ``piloc.build.make_env``, so
+the experiment's comm strategy and reward terms are the ones trained with.
+Resuming reads the run's ``config.yaml`` (the whole resolved experiment), so
+``--resume`` alone continues the same run; overrides may then only extend it
+(see ``piloc.train.mappo.RESUMABLE_CHANGES``).
 """
 
 from __future__ import annotations
@@ -63,15 +66,43 @@ def _keys(node, prefix: str = "") -> list[str]:
     return keys
 
 
-def _run(args: argparse.Namespace) -> int:
-    from piloc.train.mappo import CONFIG_NAME, TrainingDiverged, train
+def load_experiment_run(experiment: str, overrides, run_dir: Path, resume: bool):
+    """``(experiment config, train_cfg, world_cfg, env_factory)`` for ``piloc train``."""
+    from piloc.build import make_env
+    from piloc.config import load_config, train_config, world_config
+    from piloc.train.mappo import CONFIG_NAME
 
+    saved = run_dir / CONFIG_NAME
+    if resume and saved.exists():
+        if "comm" not in OmegaConf.load(saved):
+            raise ValueError(f"{saved} records only train and world settings (an older run); "
+                             "resume it with piloc.train.mappo.train directly")
+        experiment = str(saved)
+    config = load_config(experiment, overrides)
+
+    def env_factory(world_cfg, batch_size):
+        env = make_env(config, batch_size, split="train")
+        env.config.max_steps = world_cfg.max_steps
+        return env
+
+    return config, train_config(config), world_config(config), env_factory
+
+
+def _run(args: argparse.Namespace) -> int:
+    from piloc.train.mappo import TrainingDiverged, train
+
+    # The experiment is the one word without "=", wherever it stands among the overrides.
+    names = [word for word in args.overrides if "=" not in word]
+    if len(names) > 1:
+        raise ValueError(f"name one experiment, got {names}; overrides look like key=value")
+    experiment = names[0] if names else None
+    overrides = [word for word in args.overrides if "=" in word]
     run_dir = Path(args.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
-    base = run_dir / CONFIG_NAME if args.resume and (run_dir / CONFIG_NAME).exists() else None
-    train_cfg, world_cfg = load_run_config(args.overrides, base)
+    config, train_cfg, world_cfg, env_factory = load_experiment_run(experiment or "piloc", overrides, run_dir,
+                                                                      args.resume)
     print(f"run folder: {run_dir}", file=sys.stderr)
     try:
-        row = train(train_cfg, world_cfg, run_dir, resume=args.resume)
+        row = train(train_cfg, world_cfg, run_dir, resume=args.resume, env_factory=env_factory, experiment=config)
     except TrainingDiverged as error:
         print(f"piloc train: {error}", file=sys.stderr)
         return 1
@@ -88,5 +119,6 @@ def add_commands(subparsers) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", help="run folder (default runs/<date-time>)")
     parser.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint")
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="train.* / world.* overrides")
+    parser.add_argument("overrides", nargs="*", metavar="EXPERIMENT|override",
+                        help="an experiment name or YAML path (default: piloc), then group=choice or dotted.key=value")
     parser.set_defaults(handler=_run)

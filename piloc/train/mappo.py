@@ -385,7 +385,8 @@ def _check_finite(update: int, where: str, values: dict, checkpoint: str) -> Non
 
 # ============================================================ training
 def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool = False,
-          env_factory: Callable | None = None, on_update: Callable[[int, dict], None] | None = None) -> dict:
+          env_factory: Callable | None = None, on_update: Callable[[int, dict], None] | None = None,
+          experiment=None) -> dict:
     """Train MAPPO; write config.yaml, metrics.csv, TensorBoard logs and checkpoints to ``run_dir``.
 
     Args:
@@ -397,6 +398,8 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
             dungeon train split.
         on_update: called as ``on_update(update, metrics_row)`` after each
             update's checkpoint; an exception there ends the run.
+        experiment: the experiment config the run came from, if any; it is
+            written to ``config.yaml`` whole, so a resume rebuilds the same plugins.
     Returns:
         the last metrics row.
     Raises:
@@ -414,7 +417,13 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
         _check_resumable(run_dir, cfg, world)
     elif checkpoint_path.exists():
         raise FileExistsError(f"{run_dir} already holds a run ({CHECKPOINT_NAME}); resume it or pick another run_dir")
-    (run_dir / CONFIG_NAME).write_text(run_config_yaml(cfg, world))
+    # A run started from an experiment config records all of it (plugins, rewards, eval), so
+    # resuming rebuilds the same environment; its train and world sections are the ones used here.
+    resolved = run_config_yaml(cfg, world)
+    if experiment is not None:
+        experiment = OmegaConf.merge(experiment, OmegaConf.create(resolved))
+        resolved = OmegaConf.to_yaml(experiment, resolve=True)
+    (run_dir / CONFIG_NAME).write_text(resolved)
     threads_before = torch.get_num_threads()
     torch.set_num_threads(cfg.torch_threads)
     keep_freed_memory()
