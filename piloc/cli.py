@@ -38,9 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     if extra:
         # Overrides may follow options (``piloc train piloc --run-dir r train=tiny``);
         # commands that take them say so with ``overrides``.
-        if not hasattr(args, "overrides") or any(word.startswith("-") for word in extra):
+        words = next((name for name in ("overrides", "config") if isinstance(getattr(args, name, None), list)), None)
+        if words is None or any(word.startswith("-") for word in extra):
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
-        args.overrides = list(args.overrides) + extra
+        setattr(args, words, getattr(args, words) + extra)
     try:
         return int(args.handler(args) or 0)
     except (ValueError, FileNotFoundError, RuntimeError) as error:
