@@ -197,13 +197,7 @@ def bar_chart(path: Path, groups: Sequence[str], panels: dict[str, list[Series]]
             axis.set_ylim(0, 105)
         axis.grid(axis="y", alpha=0.3)
         axis.legend(fontsize=7)
-    if title:
-        figure.suptitle(title)
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return path
+    return _save_figure(plt, figure, path, title)
 
 
 def line_chart(path: Path, x: Sequence[float], panels: dict[str, list[Series]], xlabel: str,
@@ -235,13 +229,7 @@ def line_chart(path: Path, x: Sequence[float], panels: dict[str, list[Series]], 
             axis.invert_xaxis()
         axis.grid(alpha=0.3)
         axis.legend(fontsize=7)
-    if title:
-        figure.suptitle(title)
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return path
+    return _save_figure(plt, figure, path, title)
 
 
 def series_of(label: str, summaries: Sequence[Summary | None], metric: str, note: str = "") -> Series:
@@ -249,3 +237,14 @@ def series_of(label: str, summaries: Sequence[Summary | None], metric: str, note
     values = [None if s is None else s.metric(metric).value for s in summaries]
     intervals = [None if s is None else (s.metric(metric).low, s.metric(metric).high) for s in summaries]
     return Series(label, values, intervals, note)
+
+
+def _save_figure(plt, figure, path: Path, title: str) -> Path:
+    """Title, lay out, write and close a figure; return its path."""
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
