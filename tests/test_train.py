@@ -319,3 +319,16 @@ def test_training_runs_without_the_pheromone_observation(tmp_path):
     train(tiny_config(total_env_steps=32), world, tmp_path, env_factory=tiny_env)
     model = load_model(tmp_path / "checkpoint.pt")
     assert model.actor.encoder.pheromone is None
+
+
+def test_the_training_curve_is_drawn_from_metrics_csv(tmp_path):
+    from piloc.cli import main
+
+    columns = ["agent_steps", "wall_time", "episode_return", "success_rate", "curriculum_limit"]
+    rows = [[1000 * i, 10.0 * i, -float(i), i / 10, 10 + 10 * (i // 3)] for i in range(1, 8)]
+    (tmp_path / "metrics.csv").write_text(
+        ",".join(columns) + "\n" + "\n".join(",".join(str(v) for v in row) for row in rows) + "\n"
+    )
+    out = tmp_path / "curve.png"
+    assert main(["train-curve", str(tmp_path), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

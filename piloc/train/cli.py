@@ -114,7 +114,18 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _curve(args: argparse.Namespace) -> int:
+    from piloc.train.curve import plot_training_curve
+
+    print(f"wrote {plot_training_curve(args.run_dir, args.out)}")
+    return 0
+
+
 def add_commands(subparsers) -> None:
+    curve = subparsers.add_parser("train-curve", help="plot a run's training curve (return, success, curriculum)")
+    curve.add_argument("run_dir", help="run folder holding metrics.csv")
+    curve.add_argument("--out", default="training-curve.png", help="PNG to write")
+    curve.set_defaults(handler=_curve)
     parser = subparsers.add_parser("train", help="train the shared actor-critic with MAPPO",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", help="run folder (default runs/<date-time>)")
