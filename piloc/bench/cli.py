@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 
 def add_commands(subparsers) -> None:
     from piloc.bench import sim_bench
@@ -12,3 +14,13 @@ def add_commands(subparsers) -> None:
     sim = groups.add_parser("sim", help="simulator step vs numpy reference vs the machine's floor")
     sim_bench.add_arguments(sim)
     sim.set_defaults(handler=sim_bench.run)
+    train = groups.add_parser("train", help="MAPPO training: speed, time shares, FLOP rate vs a dense matmul",
+                              add_help=False)
+    train.add_argument("overrides", nargs=argparse.REMAINDER, help="passed to python -m piloc.train.bench (try --help)")
+    train.set_defaults(handler=_train_bench)
+
+
+def _train_bench(args) -> int:
+    from piloc.train import bench
+
+    return bench.main(args.overrides)
