@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
         # Overrides may follow options (``piloc train piloc --run-dir r train=tiny``);
         # commands that take them say so with ``overrides``.
         words = next((name for name in ("overrides", "config") if isinstance(getattr(args, name, None), list)), None)
-        if words is None or any(word.startswith("-") for word in extra):
+        passthrough = getattr(args, "passthrough", False)  # commands that forward options verbatim
+        if words is None or (any(word.startswith("-") for word in extra) and not passthrough):
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
         setattr(args, words, getattr(args, words) + extra)
     try:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 
 def add_commands(subparsers) -> None:
     from piloc.bench import sim_bench
@@ -16,8 +14,8 @@ def add_commands(subparsers) -> None:
     sim.set_defaults(handler=sim_bench.run)
     train = groups.add_parser("train", help="MAPPO training: speed, time shares, FLOP rate vs a dense matmul",
                               add_help=False)
-    train.add_argument("overrides", nargs=argparse.REMAINDER, help="passed to python -m piloc.train.bench (try --help)")
-    train.set_defaults(handler=_train_bench)
+    train.add_argument("overrides", nargs="*", help="passed to python -m piloc.train.bench (try --help)")
+    train.set_defaults(handler=_train_bench, passthrough=True)
 
 
 def _train_bench(args) -> int:
