@@ -111,7 +111,8 @@ class PilocEnv:
             replace the policy's actions before each step.
         observers: objects with ``on_episode_end(EpisodeBatch)``, told after
             every step in which an episode ended.
-        backend, threads: Taichi backend and CPU threads.
+        backend: Taichi backend, "cpu", "cuda" or "vulkan".
+        threads: Taichi CPU threads (results do not depend on it).
 
     Built from an experiment config by :func:`piloc.build.make_env`, which
     picks the comm strategy, reward terms and planner from plugins.

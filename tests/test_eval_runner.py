@@ -204,7 +204,7 @@ def test_a_checkpoint_policy_is_driven_through_load_policy(config, tmp_path, fak
     path.write_bytes(b"")
     result = evaluate(config, make_policy("checkpoint", str(path)), tiny(scenarios=2, max_steps=5))
     assert result.policy == "piloc"
-    assert fake_loader.calls and all(fake_loader.calls), "greedy actions by default"
+    assert fake_loader.calls and not any(fake_loader.calls), "sampled actions by default, as the paper's actor"
 
 
 # ----------------------------------------------------------------- commands

@@ -275,3 +275,29 @@ def test_an_unknown_plugin_name_lists_the_installed_ones():
 def test_plugin_parameter_typos_name_the_key_and_suggest_one():
     with pytest.raises(ValueError, match=r"comm.params: unknown key 'drop_probabilty'; did you mean 'drop_probability'\?"):
         make_env(load_config("piloc", ["comm=lossy", "comm.params.drop_probabilty=0.5"]), batch_size=1, split="eval")
+
+
+def test_hook_piloc_observers_get_the_training_log(tmp_path):
+    from piloc.config import train_config, world_config
+    from piloc.train.mappo import train
+
+    logged, contexts = [], []
+
+    class Observer:
+        def on_training_log(self, step, metrics):
+            logged.append((step, metrics["agent_steps"]))
+
+    class Plugin:
+        @hookimpl
+        def piloc_observers(self, context):
+            contexts.append(type(context).__name__)
+            return [Observer()]
+
+    with TemporaryPlugin(Plugin(), "training-observer"):
+        config = load_config("piloc", ["train=tiny", "train.total_env_steps=256", "train.num_envs=4",
+                                       "train.rollout_length=16"])
+        train(train_config(config), world_config(config), tmp_path / "run",
+              env_factory=lambda world, batch: make_env(config, batch), experiment=config)
+    assert "TrainContext" in contexts
+    assert [step for step, _ in logged] == list(range(1, len(logged) + 1)) and len(logged) >= 2
+    assert logged[-1][1] == 256 * 2

@@ -17,3 +17,5 @@ fallback: none
 confidence: 0.95
 # Bootstrap resamples for the step variance's interval.
 bootstrap_samples: 2000
+# Checkpoint policies sample their actions (the paper's actor); true takes the argmax.
+deterministic: false

@@ -66,8 +66,9 @@ class EvalConfig:
     bootstrap_samples: int = 2000
     #: Seed of the bootstrap resampling (results are reproducible).
     bootstrap_seed: int = 0
-    #: Checkpoint policies act greedily (argmax) when true, else sample.
-    deterministic: bool = True
+    #: Checkpoint policies act greedily (argmax) when true; by default they sample
+    #: from the actor's distribution, as the paper's actor does (seeded, so reproducible).
+    deterministic: bool = False
     #: Taichi CPU threads; None uses every core (set per worker by the experiment runner).
     threads: Optional[int] = None
 

@@ -84,8 +84,9 @@ def generate_rooms(
         max_rooms: most rooms per map; default ``max(4, size * size // 300)``
             (12 at ``N = 60``), so that larger maps get more rooms, not
             larger ones, and keep about the same share of free cells.
-        room_min, room_max: room side range in cells; defaults 3 and
-            ``min(10, max(room_min + 1, size // 6))`` (2 and 3 below ``N = 20``).
+        room_min: smallest room side in cells; default 3 (2 below ``N = 20``).
+        room_max: largest room side in cells; default
+            ``min(10, max(room_min + 1, size // 6))`` (3 below ``N = 20``).
         attempts: room placements tried per map; default ``20 * max_rooms``.
 
     Returns:

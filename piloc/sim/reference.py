@@ -34,7 +34,7 @@ MOVES = ((0, -1), (-1, 0), (0, 1), (1, 0))
 
 UNKNOWN, FREE, OBSTACLE = 0, 1, 2
 
-# Observation byte codes (see docs/environment.md).
+# Observation byte codes (see docs/explanation/environment.md).
 OCCUPANCY_CODE = {UNKNOWN: 127, FREE: 0, OBSTACLE: 255}
 UNEXPLORED_CODE = 255
 MARK_LEVELS = 250

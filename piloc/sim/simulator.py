@@ -134,7 +134,7 @@ class Simulator:
         (-1 never), ``pheromone`` float32 [B, N, N].
     Observation tensors, rewritten in place by every step:
         ``grid`` uint8 [B, U, 3, N, N], ``window`` float32 [B, U, l, l],
-        ``state`` uint8 [B, 4, N, N] (see docs/environment.md).
+        ``state`` uint8 [B, 4, N, N] (see docs/explanation/environment.md).
     """
 
     def __init__(self, config: WorldConfig, maps, batch_size: int, backend: str = "cpu",

@@ -428,9 +428,32 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
     torch.set_num_threads(cfg.torch_threads)
     keep_freed_memory()
     try:
-        return _train(cfg, world, run_dir, resume, env_factory, on_update)
+        return _train(cfg, world, run_dir, resume, env_factory, _with_observers(on_update, run_dir, experiment))
     finally:
         torch.set_num_threads(threads_before)
+
+
+def _with_observers(on_update, run_dir: Path, experiment):
+    """``on_update`` extended with the ``on_training_log`` of every plugin observer (``piloc_observers``)."""
+    from piloc.plugin_api import PluginError, TrainContext
+    from piloc.plugin_manager import call_each
+
+    context = TrainContext(run_dir=str(run_dir), config=experiment)
+    observers = [(plugin, observer) for plugin, found in call_each("piloc_observers", context=context)
+                 for observer in (found or []) if hasattr(observer, "on_training_log")]
+    if not observers:
+        return on_update
+
+    def tell_all(update: int, row: dict) -> None:
+        if on_update is not None:
+            on_update(update, row)
+        for plugin, observer in observers:
+            try:
+                observer.on_training_log(update, dict(row))
+            except Exception as error:  # noqa: BLE001 - re-raised naming the plugin
+                raise PluginError(f"observer from plugin {plugin!r} raised in on_training_log(): {error}") from error
+
+    return tell_all
 
 
 def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, env_factory, on_update) -> dict:

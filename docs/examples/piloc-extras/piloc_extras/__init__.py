@@ -1,0 +1,1 @@
+"""A crowding reward term (``rewards``) and a wall-guard fallback planner (``planners``)."""

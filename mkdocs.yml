@@ -1,0 +1,110 @@
+# The piloc documentation site: `mkdocs build --strict` (offline) or `mkdocs serve`.
+site_name: piloc
+site_description: Batched multi-agent search and rescue worlds for PILOC research
+# Plain .html files with relative links: the built site also works opened from disk.
+use_directory_urls: false
+docs_dir: docs
+# Not pages: example distributions (pages include their files with pymdownx.snippets) and build hooks.
+exclude_docs: |
+  examples/
+  hooks/
+strict: true
+
+theme:
+  name: material
+  # No Google Fonts: the site builds and renders offline.
+  font: false
+  features:
+    - navigation.sections
+    - navigation.indexes
+    - content.code.copy
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      # Paths in `--8<--` lines are relative to the repository root.
+      base_path: ["."]
+      check_paths: true
+
+hooks:
+  # Sphinx roles in docstrings (:class:`...`) become links.
+  - docs/hooks/sphinx_roles.py
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          # Static analysis of the source (griffe): nothing is imported, no inventories fetched.
+          paths: ["."]
+          options:
+            extensions:
+              # Blank lines above docstring sections, so that "Returns:" after "Args:" renders as a section.
+              - docs/hooks/griffe_sections.py
+            docstring_style: google
+            docstring_options:
+              # Types live in the signatures, not repeated in the docstrings.
+              warn_missing_types: false
+              # A "Returns:" section is one description in prose, wrapped over lines.
+              returns_multiple_items: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            members_order: source
+            show_signature_annotations: true
+            separate_signature: true
+            merge_init_into_class: true
+            filters: ["!^_"]
+
+nav:
+  - Home: index.md
+  - Tutorials:
+      - tutorials/index.md
+      - 1. Quickstart: tutorials/01-quickstart.md
+      - 2. Ablations from configs: tutorials/02-ablations.md
+      - 3. A third-party comm plugin: tutorials/03-comm-plugin.md
+      - 4. A reward term and a fallback planner: tutorials/04-reward-and-planner.md
+      - 5. Training on the CPU: tutorials/05-training.md
+      - 6. PettingZoo from another library: tutorials/06-pettingzoo.md
+  - How-to guides:
+      - Configs and ablations: how-to/configs.md
+      - Writing plugins: how-to/plugins.md
+      - Training on a CPU: how-to/train.md
+      - Evaluating and the paper's experiments: how-to/evaluate.md
+  - Reference:
+      - Plugin hooks: reference/hooks.md
+      - API:
+          - piloc.env: reference/api/env.md
+          - piloc.build: reference/api/build.md
+          - piloc.config: reference/api/config.md
+          - piloc.plugin_api: reference/api/plugin_api.md
+          - piloc.hookspecs: reference/api/hookspecs.md
+          - piloc.sim.simulator: reference/api/sim-simulator.md
+          - piloc.sim.config: reference/api/sim-config.md
+          - piloc.sim.hashing: reference/api/sim-hashing.md
+          - piloc.maps: reference/api/maps.md
+          - piloc.eval.metrics: reference/api/eval-metrics.md
+          - piloc.eval.config: reference/api/eval-config.md
+          - piloc.eval.policies: reference/api/eval-policies.md
+          - piloc.eval.runner: reference/api/eval-runner.md
+          - piloc.train.config: reference/api/train-config.md
+          - piloc.pettingzoo_env: reference/api/pettingzoo_env.md
+  - Explanation:
+      - Architecture: explanation/architecture.md
+      - The environment contract: explanation/environment.md
+      - Plugin call order: explanation/plugin-call-order.md
+      - Determinism and seeding: explanation/determinism.md
+      - Performance: explanation/performance.md

@@ -1,0 +1,59 @@
+train:
+  total_env_steps: 2000000
+  num_envs: 64
+  rollout_length: 32
+  lr: 0.0005
+  critic_lr: 0.0005
+  adam_eps: 1.0e-05
+  anneal_lr: false
+  epochs: 2
+  minibatches: 2
+  max_grad_norm: 0.5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip: 0.2
+  value_clip: 0.2
+  entropy_coef: 0.01
+  value_coef: 1.0
+  normalize_advantages: true
+  value_norm: true
+  value_norm_beta: 0.995
+  curriculum: true
+  curriculum_start: 10
+  curriculum_increment: 10
+  curriculum_max: 260
+  curriculum_patience: 200
+  curriculum_reset_best: false
+  stop_at_curriculum_end: false
+  network:
+    patch: 4
+    conv_channels:
+    - 16
+    - 32
+    mixed_channels: 32
+    mixed_positions: 16
+    pheromone_channels:
+    - 16
+    - 16
+    pheromone_positions: 8
+    hidden: 128
+    critic_input: state
+  seed: 1
+  torch_threads: 2
+  checkpoint_every: 10
+  log_every: 1
+  progress: false
+world:
+  n_agents: 2
+  n_targets: 6
+  map_size: 60
+  view_radius: 5.0
+  comm_range: 10.0
+  pheromone_max: 10.0
+  pheromone_decay: 0.02
+  pheromone_window: 0
+  time_mark_max: 0.3
+  time_mark_rate: 0.0012
+  max_steps: 250
+  history_length: 10
+  pheromone_observation: true
