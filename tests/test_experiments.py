@@ -89,7 +89,11 @@ def test_ablation_says_not_trained_instead_of_inventing_numbers(tmp_path):
     assert all(row["learned"] is None and row["frontier"]["episodes"] == 3 for row in data["rows"])
 
 
-def test_scalability_runs_each_team_size(tmp_path):
+def test_scalability_runs_each_team_size(tmp_path, monkeypatch):
+    from piloc.experiments import scalability
+
+    # Without a shipped policy in sight, only the Frontier reference runs.
+    monkeypatch.setattr(scalability, "POLICY_DIR", tmp_path / "no-policies")
     out = tmp_path / "scalability"
     assert piloc("scalability", *TINY, "--agents", "2,3", "--workers", "1", "--out", str(out)) == 0
     data = json.loads((out / "results.json").read_text())
@@ -100,6 +104,16 @@ def test_scalability_runs_each_team_size(tmp_path):
     assert three["eval"]["n_agents"] == 3 and three["config"]["world"]["n_agents"] == 3
     check_pngs(out, "scalability.png")
     assert "123.51" in (out / "results.md").read_text()
+
+
+def test_scalability_evaluates_the_shipped_policy_at_each_team_size(tmp_path):
+    from piloc.experiments.common import POLICY_DIR
+
+    assert (POLICY_DIR / "piloc.pt").is_file()
+    out = tmp_path / "scalability"
+    assert piloc("scalability", *TINY, "--agents", "2,3", "--workers", "1", "--out", str(out)) == 0
+    runs = sorted(p.name for p in (out / "runs").iterdir())
+    assert runs == ["agents2-frontier-s0", "agents2-learned-s0", "agents3-frontier-s0", "agents3-learned-s0"]
 
 
 def test_comm_sweep_runs_without_a_checkpoint_and_counts_messages(tmp_path):

@@ -106,7 +106,7 @@ class CheckpointPolicy:
         name: table label; default the file's stem.
     """
 
-    def __init__(self, path: str, deterministic: bool = True, name: str | None = None):
+    def __init__(self, path: str, deterministic: bool = False, name: str | None = None):
         self.path = str(path)
         if not Path(self.path).is_file():
             raise FileNotFoundError(f"checkpoint {self.path} does not exist; train one with the trainer or give --checkpoint PATH")
@@ -153,7 +153,7 @@ def _checkpoint(checkpoint, seed, deterministic):
 POLICIES = {"random": _random, "frontier": _frontier, "checkpoint": _checkpoint}
 
 
-def make_policy(name: str, checkpoint: str | None = None, seed: int = 0, deterministic: bool = True):
+def make_policy(name: str, checkpoint: str | None = None, seed: int = 0, deterministic: bool = False):
     """Build the policy called ``name`` (a key of :data:`POLICIES`)."""
     if name not in POLICIES:
         raise ValueError(f"policy {name!r} is not known; allowed: {', '.join(POLICIES)}")
