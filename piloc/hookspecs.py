@@ -94,8 +94,8 @@ def piloc_observers(context: object) -> list[object]:
     :class:`~piloc.plugin_api.TrainContext` for a trainer. An observer may
     define ``on_episode_end(episodes: EpisodeBatch)``, called after every
     step in which at least one episode ended, and
-    ``on_training_log(step: int, metrics: dict[str, float])``, called each
-    time the trainer logs.
+    ``on_training_log(step: int, metrics: dict[str, float])``, called after
+    every training update with that update's metrics row (``metrics.csv``'s columns).
 
     Returns:
         a list of observer objects (possibly empty); results of all plugins
