@@ -182,6 +182,16 @@ def _draw_agents(image: np.ndarray, positions: np.ndarray, scale: int, first: in
         _fill_cell(image, int(row), int(col), scale, scale // 8, agent_colour(k if first is None else first))
 
 
+def check_output_options(out: Path, scale: int, fps: float) -> None:
+    """Reject a render command's bad ``--out``, ``--scale`` or ``--fps`` with a message saying what is allowed."""
+    if out.suffix.lower() not in (".gif", ".png"):
+        raise ValueError(f"--out {out} must end in .gif (the whole episode) or .png (its last frame)")
+    if scale < 1:
+        raise ValueError(f"--scale {scale} is not allowed; give pixels per cell >= 1")
+    if fps <= 0:
+        raise ValueError(f"--fps {fps} is not allowed; give a positive rate")
+
+
 def save_png(image: np.ndarray, path: str | Path) -> Path:
     """Write uint8 [H, W, 3] ``image`` to ``path`` as PNG (making parent folders); returns the path."""
     image = _check_image(image, "save_png")

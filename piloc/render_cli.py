@@ -38,18 +38,13 @@ def record_random_episode(env, steps: int, seed: int, map_index: int | None = No
 def _render_env(args: argparse.Namespace) -> int:
     from piloc.maps import load_dungeon
     from piloc.pettingzoo_env import PilocParallelEnv
-    from piloc.render import save_gif, save_png
+    from piloc.render import check_output_options, save_gif, save_png
 
     out = Path(args.out)
     kind = out.suffix.lower()
-    if kind not in (".gif", ".png"):
-        raise ValueError(f"--out {out} must end in .gif (the whole episode) or .png (its last frame)")
+    check_output_options(out, args.scale, args.fps)
     if args.steps < 0:
         raise ValueError(f"--steps {args.steps} is not allowed; give a count >= 0")
-    if args.scale < 1:
-        raise ValueError(f"--scale {args.scale} is not allowed; give pixels per cell >= 1")
-    if args.fps <= 0:
-        raise ValueError(f"--fps {args.fps} is not allowed; give a positive rate")
     mapset = load_dungeon(args.split)
     if args.map_index is not None and not 0 <= args.map_index < len(mapset):
         raise ValueError(

@@ -111,17 +111,12 @@ def record_scenario(config, policy, eval_cfg, scenario: int, scale: int = 6):
 
 
 def _render(args: argparse.Namespace) -> int:
-    from piloc.render import save_gif, save_png
+    from piloc.render import check_output_options, save_gif, save_png
 
     out = Path(args.out)
-    if out.suffix.lower() not in (".gif", ".png"):
-        raise ValueError(f"--out {out} must end in .gif (the whole episode) or .png (its last frame)")
+    check_output_options(out, args.scale, args.fps)
     if args.scenario < 0:
         raise ValueError(f"--scenario {args.scenario} is not allowed; give an index >= 0")
-    if args.scale < 1:
-        raise ValueError(f"--scale {args.scale} is not allowed; give pixels per cell >= 1")
-    if args.fps <= 0:
-        raise ValueError(f"--fps {args.fps} is not allowed; give a positive rate")
     config, eval_cfg, policy = _load(args)
     frames, summary = record_scenario(config, policy, eval_cfg, args.scenario, args.scale)
     path = save_gif(frames, out, fps=args.fps) if out.suffix.lower() == ".gif" else save_png(frames[-1], out)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from piloc.maps.components import largest_component
+from piloc.maps.dungeon import centre
 from piloc.maps.mapset import MapError, MapSet
 
 FREE_CHARS = ".GS"
@@ -88,16 +89,6 @@ def parse_movingai(text: str, name: str) -> np.ndarray:
     return grid
 
 
-def _centre(grid: np.ndarray, size: int, name: str) -> np.ndarray:
-    height, width = grid.shape
-    if height > size or width > size:
-        raise MapError(f"{name}: map is {height}x{width} (rows x columns); it does not fit a {size}x{size} grid")
-    out = np.zeros((size, size), dtype=bool)
-    top, left = (size - height) // 2, (size - width) // 2
-    out[top : top + height, left : left + width] = grid
-    return out
-
-
 def load_movingai(path: str | Path, size: int | None = None, keep_largest_component: bool = False) -> MapSet:
     """Load one ``.map`` file, or every ``*.map`` file of a folder (sorted by name).
 
@@ -130,7 +121,7 @@ def load_movingai(path: str | Path, size: int | None = None, keep_largest_compon
     grids = [parse_movingai(file.read_text(encoding="ascii", errors="replace"), str(file)) for file in files]
     if size is None:
         size = max(max(grid.shape) for grid in grids)
-    grids = [_centre(grid, size, str(file)) for grid, file in zip(grids, files)]
+    grids = [centre(grid, size, str(file)) for grid, file in zip(grids, files)]
     if keep_largest_component:
         grids = [largest_component(grid) for grid in grids]
     names = tuple(f"movingai/{file.stem}" for file in files)
