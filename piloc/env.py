@@ -28,6 +28,9 @@ their rewards are 0 and they stay ``terminated``/``truncated`` until ``reset``.
 
 from __future__ import annotations
 
+import functools
+import math
+
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -40,17 +43,32 @@ from piloc.sim.simulator import Simulator
 OBSERVATION_KEYS = ("grid", "pheromone", "state")
 
 
-def range_links(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
-    """uint8 [B, U, U]: 1 where agents i != j are within ``comm_range`` cells.
+def within_range(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
+    """bool [B, U, U]: True where agents i != j are within Euclidean ``comm_range`` cells.
 
     Args:
         positions: int32 [B, U, 2] agent cells.
     """
+    # Integer squared distances against floor(c^2): the same test as
+    # distance <= c, in a few integer tensor operations.
     delta = positions[:, :, None, :] - positions[:, None, :, :]
-    distance_sq = (delta.to(torch.float64) ** 2).sum(-1)
-    linked = distance_sq <= comm_range * comm_range
-    eye = torch.eye(positions.shape[1], dtype=torch.bool, device=positions.device)
-    return (linked & ~eye).to(torch.uint8)
+    distance_sq = (delta * delta).sum(-1, dtype=torch.int32)
+    square = comm_range * comm_range
+    limit = 2**31 - 1 if square >= 2**31 - 1 else math.floor(square)
+    linked = distance_sq <= limit
+    linked &= _off_diagonal(positions.shape[1], positions.device)
+    return linked
+
+
+def range_links(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
+    """uint8 [B, U, U]: :func:`within_range` as the link mask the simulator reads."""
+    return within_range(positions, comm_range).view(torch.uint8)
+
+
+@functools.lru_cache(maxsize=None)
+def _off_diagonal(agents: int, device) -> torch.Tensor:
+    """bool [U, U], True off the diagonal (cached: it is the same every step)."""
+    return ~torch.eye(agents, dtype=torch.bool, device=device)
 
 
 class RangeComm:

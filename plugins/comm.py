@@ -11,21 +11,10 @@ from dataclasses import dataclass
 
 import torch
 
+from piloc.env import within_range
 from piloc.hookspecs import hookimpl
 from piloc.plugin_api import BuildContext, CommStrategy, Registration
 from piloc.sim import hashing
-
-
-def within_range(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
-    """bool [B, U, U]: agents i != j within Euclidean ``comm_range`` cells.
-
-    Args:
-        positions: int32 [B, U, 2].
-    """
-    delta = (positions[:, :, None, :] - positions[:, None, :, :]).to(torch.float32)
-    linked = (delta * delta).sum(-1) <= comm_range * comm_range
-    eye = torch.eye(positions.shape[1], dtype=torch.bool, device=positions.device)
-    return linked & ~eye
 
 
 def connected_components(adjacency: torch.Tensor) -> torch.Tensor:
@@ -85,7 +74,7 @@ class RangeComm(CommStrategy):
         self.comm_range = comm_range
 
     def links(self, positions, step):
-        return within_range(positions, self.comm_range).to(torch.uint8)
+        return within_range(positions, self.comm_range).view(torch.uint8)
 
 
 class ComponentComm(CommStrategy):

@@ -6,6 +6,7 @@ import torch
 
 from piloc.env import PilocEnv, seeds_for
 from piloc.maps import load_dungeon
+from piloc.maps.procedural import generate_rooms
 from piloc.sim.config import WorldConfig
 from piloc.sim.reference import ReferenceWorld
 
@@ -47,16 +48,48 @@ CASES = [
 def test_kernels_match_reference_for_200_steps(agents, radius, comm, batch):
     maps = load_dungeon("test").subset(range(40))
     config = WorldConfig(n_agents=agents, n_targets=6, view_radius=radius, comm_range=comm, max_steps=60)
-    env = PilocEnv(config, maps, batch_size=batch)
-    ref = ReferenceWorld(config, maps.grids)
-    seed = 1000 + agents
+    episodes_ended, _ = roll_both(config, maps.grids, batch, seed=1000 + agents, steps=STEPS)
+    assert episodes_ended >= batch * 3, "the rollout should cross several auto-resets"
+
+
+def test_kernels_match_reference_past_saturated_marks():
+    # Episodes longer than 250 steps: marks saturate at code 250 while the
+    # last-seen steps keep their exact values (the kernels age marks in place).
+    maps = load_dungeon("test").subset(range(40))
+    config = WorldConfig(n_agents=2, n_targets=40, comm_range=3.0, max_steps=270)
+    _, longest = roll_both(config, maps.grids, batch=2, seed=5, steps=275)
+    assert longest > 255, "an episode should run past the age at which marks saturate"
+
+
+def test_kernels_match_reference_with_a_general_mark_table():
+    # A rate whose codes are not plain ages: the kernels rebuild every mark from last_seen.
+    maps = load_dungeon("test").subset(range(40))
+    config = WorldConfig(n_agents=2, n_targets=6, time_mark_rate=0.3 / 97, max_steps=120)
+    roll_both(config, maps.grids, batch=2, seed=6, steps=130)
+
+
+def test_kernels_match_reference_when_planes_do_not_split_into_words():
+    # 13 x 13 = 169 cells per plane, not a multiple of 8: marks age cell by cell.
+    maps = generate_rooms(6, size=13, seed=3)
+    config = WorldConfig(map_size=13, n_agents=2, n_targets=3, view_radius=3.0, comm_range=5.0, max_steps=40)
+    episodes_ended, _ = roll_both(config, maps.grids, batch=3, seed=7, steps=120)
+    assert episodes_ended >= 3
+
+
+def roll_both(config: WorldConfig, grids: np.ndarray, batch: int, seed: int, steps: int) -> tuple[int, int]:
+    """Step the kernels and the reference side by side, checking everything at every step.
+
+    Returns the number of episodes that ended and the longest episode step reached.
+    """
+    env = PilocEnv(config, grids, batch_size=batch)
+    ref = ReferenceWorld(config, grids)
     obs = env.reset(seed=seed)
     ref_obs = ref.reset([s & 0xFFFFFFFF for s in seeds_for(seed, batch).tolist()])
     assert_same_observation(obs, ref_obs, "after reset")
-    rng = np.random.default_rng(agents)
-    episodes_ended = 0
-    for t in range(STEPS):
-        actions = rng.integers(0, 4, size=(batch, agents))
+    rng = np.random.default_rng(config.n_agents)
+    episodes_ended = longest = 0
+    for t in range(steps):
+        actions = rng.integers(0, 4, size=(batch, config.n_agents))
         obs, reward, terminated, truncated, _ = env.step(torch.from_numpy(actions))
         out = ref.step(actions)
         when = f"at step {t}"
@@ -66,7 +99,8 @@ def test_kernels_match_reference_for_200_steps(agents, radius, comm, batch):
         assert_same_observation(obs, out["obs"], when)
         assert_same_world(env, ref, when)
         episodes_ended += int((out["terminated"] | out["truncated"]).sum())
-    assert episodes_ended >= batch * 3, "the rollout should cross several auto-resets"
+        longest = max(longest, int(ref.t.max()))
+    return episodes_ended, longest
 
 
 def test_reference_explicit_map_ids_match():

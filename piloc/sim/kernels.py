@@ -72,6 +72,7 @@ ints4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
 bytes1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 bytes3 = ti.types.ndarray(dtype=ti.u8, ndim=3)
 floats1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
+words1 = ti.types.ndarray(dtype=ti.i64, ndim=1)
 floats3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
 floats4 = ti.types.ndarray(dtype=ti.f32, ndim=4)
 
@@ -123,7 +124,6 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     HALF = SIDE // 2
     REACH = sight_index.shape[0] // 2
     OLDEST_AGE = len(mark_codes) - 1
-    CHUNK = 128  # seeable cells per parallel task in merge_observe
     f32 = np.float32
     EVAPORATION = float(f32(1.0 - config.pheromone_decay))
     PHEROMONE_MAX = float(f32(config.pheromone_max))
@@ -163,6 +163,8 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
 
     # With the default rate the code is exactly min(age, 250): skip the table lookup.
     MARKS_ARE_AGES = bool(np.array_equal(mark_codes, np.minimum(np.arange(len(mark_codes)), 250)))
+    # Mark planes age eight bytes at a time when every plane starts on a word.
+    WORDS = NN % 8 == 0
 
     @ti.func
     def mark_code(seen, t) -> ti.u8:
@@ -177,7 +179,8 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     @ti.kernel
     def reset(mask: bytes1, map_override: ints1, pool: bytes1, free_cells: ints2, env_info: ints2,
               agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
-              known: bytes1, last_seen: ints1, pheromone: floats1, grid: bytes1, state: bytes1):
+              known: bytes1, last_seen: ints1, pheromone: floats1, pheromone_cells: ints2,
+              grid: bytes1, state: bytes1):
         n_maps = pool.shape[0] // NN
         for b in range(mask.shape[0]):
             if mask[b] != 0:
@@ -189,6 +192,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 env_info[b, ENV_MAP] = m
                 env_info[b, ENV_T] = 0
                 env_info[b, ENV_FOUND_NOW] = 0
+                pheromone_cells[b, 0] = 0
                 count = free_cells[m, 0]
                 # Agents then targets on distinct free cells: a hashed pick,
                 # moved on to the next untaken free cell while taken.
@@ -244,7 +248,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
 
     @ti.func
     def move_env(b, actions: ti.template(), pool: ti.template(), env_info: ti.template(), agent_ints: ti.template(), history: ti.template(), targets: ti.template(),
-                 pheromone: ti.template(), grid: ti.template(), state: ti.template()):
+                 pheromone: ti.template(), pheromone_cells: ti.template(), grid: ti.template(), state: ti.template()):
         m = env_info[b, ENV_MAP]
         seed = ti.cast(env_info[b, ENV_SEED], ti.u32)
         episode = ti.cast(env_info[b, ENV_EPISODE], ti.u32)
@@ -303,7 +307,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 grid[trail] = ti.u8(TRAIL_CODES[age])
             state[b * 4 * NN + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
         env_info[b, ENV_T] = t_next
-        # Deposit and clip; evaporation happens in merge_observe (module doc).
+        # Deposit and clip; evaporation happens in sense_merge_observe (module doc).
         for i in ti.static(range(U)):
             row, col = agent_ints[b, i, AGENT_ROW], agent_ints[b, i, AGENT_COL]
             first, count = 1, 0
@@ -313,8 +317,14 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     if ti.static(j < i):
                         first = 0
             if first:
-                cell = b * NN + row * N + col
-                pheromone[cell] = ti.min(pheromone[cell] + ti.f32(count), ti.f32(PHEROMONE_MAX))
+                cell = row * N + col
+                before = pheromone[b * NN + cell]
+                if before == 0.0:
+                    # A cell's first scent: list it, so that evaporation visits it.
+                    listed = pheromone_cells[b, 0]
+                    pheromone_cells[b, 1 + listed] = cell
+                    pheromone_cells[b, 0] = listed + 1
+                pheromone[b * NN + cell] = ti.min(before + ti.f32(count), ti.f32(PHEROMONE_MAX))
 
     @ti.func
     def sense_env(b, find_targets, pool: ti.template(), env_info: ti.template(), agent_ints: ti.template(), agent_floats: ti.template(),
@@ -347,6 +357,10 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                         grid[grid_base + cell] = ti.u8(CODE_OBSTACLE)
                         state[b * 4 * NN + cell] = ti.u8(CODE_OBSTACLE)
                     last_seen[base + cell] = t
+                    if ti.static(MARKS_ARE_AGES):
+                        # Seen now: age 0 for the agent and for the union (module doc).
+                        grid[grid_base + NN + cell] = ti.u8(0)
+                        state[b * 4 * NN + NN + cell] = ti.u8(0)
             agent_ints[b, i, AGENT_REVEALED] = revealed
             agent_floats[b, i, AGENT_REEXPLORE] = reexplore
             found = 0
@@ -367,7 +381,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     y, x = row + wy - HALF, col + wx - HALF
                     value = ti.f32(0.0)
                     if 0 <= y < N and 0 <= x < N:
-                        value = pheromone[b * NN + y * N + x] * ti.f32(EVAPORATION)
+                        value = pheromone[b * NN + y * N + x]
                     window[b, i, wy, wx] = value
                     total += value
             agent_floats[b, i, AGENT_PHEROMONE_BEFORE] = agent_floats[b, i, AGENT_PHEROMONE]
@@ -381,10 +395,61 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         env_info[b, ENV_FOUND_NOW] = found_now
 
     @ti.func
-    def merge_observe_env(b, links: ti.template(), evaporate, env_info: ti.template(), seeable_cells: ti.template(),
-                          known: ti.template(), last_seen: ti.template(), pheromone: ti.template(),
-                          grid: ti.template(), state: ti.template()):
-        """Map exchange over ``links``, evaporation and time marks, over the map's seeable cells."""
+    def evaporate_env(b, pheromone: ti.template(), pheromone_cells: ti.template(), state: ti.template()):
+        """Evaporation over the env's scented cells (the rest are 0 and stay 0), dropping
+        any that reach 0, and the field's state channel for each."""
+        kept = 0
+        for n in range(pheromone_cells[b, 0]):
+            cell = pheromone_cells[b, 1 + n]
+            value = pheromone[b * NN + cell] * ti.f32(EVAPORATION)
+            pheromone[b * NN + cell] = value
+            if ti.static(SHOW_PHEROMONE):
+                level = ti.min(value, ti.f32(PHEROMONE_MAX))
+                # The level is never negative, so truncation is the floor.
+                state[b * 4 * NN + 3 * NN + cell] = ti.u8(
+                    ti.i32(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5))
+                )
+            if value != 0.0:
+                pheromone_cells[b, 1 + kept] = cell
+                kept += 1
+        pheromone_cells[b, 0] = kept
+
+    @ti.func
+    def age_plane(m, seeable_cells: ti.template(), seeable_words: ti.template(), words: ti.template(),
+                  bytes_: ti.template(), start):
+        """One step older: every mark code below 250 of the plane at byte ``start``
+        goes up by one (250 is saturated, 255 never seen). Only seeable cells
+        can hold a mark, so only their words (or cells) are visited."""
+        if ti.static(WORDS):
+            # Eight codes per 64-bit word. A byte is >= 250 exactly when its top
+            # bit is set and its low seven bits are >= 122, i.e. adding 6 to
+            # them carries into bit 7 (no carry can leave the byte).
+            for n in range(1, 1 + seeable_words[m, 0]):
+                w = start // 8 + seeable_words[m, n]
+                x = ti.cast(words[w], ti.u64)
+                carry = (x & ti.u64(0x7F7F7F7F7F7F7F7F)) + ti.u64(0x0606060606060606)
+                saturated = (x & carry & ti.u64(0x8080808080808080)) >> ti.u64(7)
+                words[w] = ti.cast(x + (saturated ^ ti.u64(0x0101010101010101)), ti.i64)
+        else:
+            for n in range(1, 1 + seeable_cells[m, 0]):
+                cell = start + seeable_cells[m, n]
+                code = bytes_[cell]
+                if code < ti.u8(250):
+                    bytes_[cell] = code + ti.u8(1)
+
+    @ti.func
+    def age_marks_env(b, env_info: ti.template(), seeable_cells: ti.template(), seeable_words: ti.template(),
+                      grid: ti.template(), state: ti.template(), grid_words: ti.template(), state_words: ti.template()):
+        m = env_info[b, ENV_MAP]
+        for i in ti.static(range(U)):
+            age_plane(m, seeable_cells, seeable_words, grid_words, grid, (b * U + i) * 3 * NN + NN)
+        age_plane(m, seeable_cells, seeable_words, state_words, state, b * 4 * NN + NN)
+
+    @ti.func
+    def merge_observe_env(b, links: ti.template(), env_info: ti.template(), seeable_cells: ti.template(),
+                          known: ti.template(), last_seen: ti.template(), grid: ti.template(), state: ti.template()):
+        """Map exchange over ``links`` over the map's seeable cells; with a general
+        mark table, also every time mark (with the default one they are aged in place)."""
         t = env_info[b, ENV_T]
         m = env_info[b, ENV_MAP]
         link = ti.Matrix.zero(ti.i32, U, U)
@@ -394,67 +459,64 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 if ti.static(i != j):
                     link[i, j] = ti.select(links[b, i, j] != 0, 1, 0)
                     any_link |= link[i, j]
-        evaporation = ti.f32(1.0)
-        if evaporate:
-            evaporation = ti.f32(EVAPORATION)
-        for n in range(1, 1 + seeable_cells[m, 0]):
-            cell = seeable_cells[m, n]
-            cell_seen = ti.Vector.zero(ti.i32, U)
-            for i in ti.static(range(U)):
-                cell_seen[i] = last_seen[(b * U + i) * NN + cell]
-            merged_seen = cell_seen
-            if any_link:
-                # Each agent merges the *pre-exchange* maps of the agents it hears,
-                # so read everything before writing anything.
-                cell_known = ti.Vector.zero(ti.i32, U)
+        if any_link or ti.static(not MARKS_ARE_AGES):
+            for n in range(1, 1 + seeable_cells[m, 0]):
+                cell = seeable_cells[m, n]
+                cell_seen = ti.Vector.zero(ti.i32, U)
                 for i in ti.static(range(U)):
-                    cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
-                for i in ti.static(range(U)):
-                    merged_known = cell_known[i]
-                    for j in ti.static(range(U)):
-                        if ti.static(i != j):
-                            if link[i, j]:
-                                merged_known = ti.max(merged_known, cell_known[j])
-                                merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
-                    if merged_known != cell_known[i]:
-                        known[(b * U + i) * NN + cell] = ti.u8(merged_known)
-                        grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
-                    if merged_seen[i] != cell_seen[i]:
-                        last_seen[(b * U + i) * NN + cell] = merged_seen[i]
-            union_seen = -1
-            for i in ti.static(range(U)):
-                grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
-                union_seen = ti.max(union_seen, merged_seen[i])
-            state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
-            value = pheromone[b * NN + cell] * evaporation
-            pheromone[b * NN + cell] = value
-            if ti.static(SHOW_PHEROMONE):
-                level = ti.min(value, ti.f32(PHEROMONE_MAX))
-                # The level is never negative, so truncation is the floor.
-                state[b * 4 * NN + 3 * NN + cell] = ti.u8(
-                    ti.i32(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5))
-                )
+                    cell_seen[i] = last_seen[(b * U + i) * NN + cell]
+                merged_seen = cell_seen
+                if any_link:
+                    # Each agent merges the *pre-exchange* maps of the agents it hears,
+                    # so read everything before writing anything.
+                    cell_known = ti.Vector.zero(ti.i32, U)
+                    for i in ti.static(range(U)):
+                        cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
+                    for i in ti.static(range(U)):
+                        merged_known = cell_known[i]
+                        for j in ti.static(range(U)):
+                            if ti.static(i != j):
+                                if link[i, j]:
+                                    merged_known = ti.max(merged_known, cell_known[j])
+                                    merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
+                        if merged_known != cell_known[i]:
+                            known[(b * U + i) * NN + cell] = ti.u8(merged_known)
+                            grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
+                        if merged_seen[i] != cell_seen[i]:
+                            last_seen[(b * U + i) * NN + cell] = merged_seen[i]
+                            if ti.static(MARKS_ARE_AGES):
+                                grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
+                if ti.static(not MARKS_ARE_AGES):
+                    union_seen = -1
+                    for i in ti.static(range(U)):
+                        grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
+                        union_seen = ti.max(union_seen, merged_seen[i])
+                    state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
 
     @ti.kernel
     def move(actions: ints2, mask: bytes1, pool: bytes1, env_info: ints2, agent_ints: ints3,
-             history: ints4, targets: ints3, pheromone: floats1, grid: bytes1, state: bytes1):
+             history: ints4, targets: ints3, pheromone: floats1, pheromone_cells: ints2, grid: bytes1, state: bytes1):
         """Phases 1-2: moves, target walk, trails, pheromone deposit."""
         for b in range(mask.shape[0]):
             if mask[b] != 0:
-                move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone, grid, state)
+                move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone, pheromone_cells, grid, state)
 
     @ti.kernel
     def sense_merge_observe(mask: bytes1, links: bytes3, stepping: ti.i32, pool: bytes1, env_info: ints2,
-                            seeable_cells: ints2, agent_ints: ints3, agent_floats: floats3, targets: ints3,
-                            known: bytes1, last_seen: ints1, pheromone: floats1, window: floats4,
-                            grid: bytes1, state: bytes1):
+                            seeable_cells: ints2, seeable_words: ints2, agent_ints: ints3, agent_floats: floats3, targets: ints3,
+                            known: bytes1, last_seen: ints1, pheromone: floats1, pheromone_cells: ints2,
+                            window: floats4, grid: bytes1, state: bytes1, grid_words: words1, state_words: words1):
         """Phases 3-5, one environment per task so its cells stay in cache from sensing
-        to the last time mark. ``stepping=0`` after a reset: no target finding, no evaporation."""
+        to the last time mark. ``stepping=0`` after a reset: no target finding, no
+        evaporation, no aging."""
         for b in range(mask.shape[0]):
             if mask[b] != 0:
+                if stepping:
+                    evaporate_env(b, pheromone, pheromone_cells, state)
+                    if ti.static(MARKS_ARE_AGES):
+                        age_marks_env(b, env_info, seeable_cells, seeable_words, grid, state, grid_words, state_words)
                 sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
                           last_seen, pheromone, window, grid, state)
-                merge_observe_env(b, links, stepping, env_info, seeable_cells, known, last_seen,
-                                  pheromone, grid, state)
+                merge_observe_env(b, links, env_info, seeable_cells, known, last_seen, grid, state)
 
     return types.SimpleNamespace(reset=reset, move=move, sense_merge_observe=sense_merge_observe)

@@ -15,10 +15,12 @@ import torch
 from piloc.sim import kernels as K
 from piloc.sim.backend import start_taichi
 from piloc.sim.config import WorldConfig
+from piloc.sim.launch import BoundKernel
 from piloc.sim.los import sight_table
 
 
-def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Check a stack of maps against the config and index their free cells.
 
     Args:
@@ -28,7 +30,10 @@ def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None) -> tuple
         ``pool`` uint8 [M, N, N]; ``free_cells`` int32 [M, 1 + F]: the count
         of free cells, then their flat indices in row-major order; and
         ``seeable_cells`` int32 [M, 1 + S], the same for the cells that can
-        ever be in view: free cells and obstacles with a free 8-neighbour.
+        ever be in view: free cells and obstacles with a free 8-neighbour;
+        ``seeable_words`` int32 [M, 1 + W], the same for the 8-cell words
+        (flat cells ``8w`` to ``8w + 7``) holding a seeable cell, where a
+        plane of N*N cells divides into words (else [M, 1] of zeros).
     Raises:
         ValueError naming the first map that is the wrong size, has no free
         cell, or has fewer free cells than agents plus targets.
@@ -60,7 +65,12 @@ def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None) -> tuple
     for dy in (-1, 0, 1):
         for dx in (-1, 0, 1):
             near_free |= padded[:, 1 + dy : 1 + dy + n, 1 + dx : 1 + dx + n]
-    return free.astype(np.uint8), _cell_lists(free), _cell_lists(free | near_free)
+    seeable = free | near_free
+    if (n * n) % 8 == 0:
+        words = _cell_lists(seeable.reshape(len(seeable), -1, 8).any(axis=2))
+    else:
+        words = np.zeros((len(seeable), 1), dtype=np.int32)
+    return free.astype(np.uint8), _cell_lists(free), _cell_lists(seeable), words
 
 
 def _cell_lists(masks: np.ndarray) -> np.ndarray:
@@ -131,7 +141,9 @@ class Simulator:
         ``agent_floats`` float32 [B, U, 3], ``history`` int32 [B, U, H, 2],
         ``targets`` int32 [B, G, 3], ``known`` uint8 [B, U, N, N]
         (0 unknown, 1 free, 2 obstacle), ``last_seen`` int32 [B, U, N, N]
-        (-1 never), ``pheromone`` float32 [B, N, N].
+        (-1 never), ``pheromone`` float32 [B, N, N], ``pheromone_cells`` int32
+        [B, 1 + F]: the count of cells with nonzero pheromone, then their flat
+        indices in the order they were first scented.
     Observation tensors, rewritten in place by every step:
         ``grid`` uint8 [B, U, 3, N, N], ``window`` float32 [B, U, l, l],
         ``state`` uint8 [B, 4, N, N] (see docs/explanation/environment.md).
@@ -145,13 +157,14 @@ class Simulator:
         self.device = start_taichi(backend, threads)
         self.batch_size = B = int(batch_size)
         U, G, N, H = config.n_agents, config.n_targets, config.map_size, config.history_length
-        pool, free_cells, seeable_cells = prepare_map_pool(maps, config, map_names)
+        pool, free_cells, seeable_cells, seeable_words = prepare_map_pool(maps, config, map_names)
         device = self.device
 
         def tensor(array):
             return torch.from_numpy(np.ascontiguousarray(array)).to(device)
 
         self.pool, self.free_cells, self.seeable_cells = tensor(pool), tensor(free_cells), tensor(seeable_cells)
+        self.seeable_words = tensor(seeable_words)
         self.n_maps = len(pool)
 
         def zeros(*shape, dtype=torch.int32):
@@ -165,6 +178,8 @@ class Simulator:
         self.known = zeros(B, U, N, N, dtype=torch.uint8)
         self.last_seen = torch.full((B, U, N, N), -1, dtype=torch.int32, device=device)
         self.pheromone = zeros(B, N, N, dtype=torch.float32)
+        # Cells with pheromone, listed so that evaporation visits only them.
+        self.pheromone_cells = zeros(B, free_cells.shape[1])
         self.grid = zeros(B, U, 3, N, N, dtype=torch.uint8)
         self.window = zeros(B, U, config.window, config.window, dtype=torch.float32)
         self.state = zeros(B, 4, N, N, dtype=torch.uint8)
@@ -174,6 +189,27 @@ class Simulator:
         # Flat views of the per-cell arrays, the layout the kernels index by hand.
         self._flat = {name: getattr(self, name).view(-1)
                       for name in ("pool", "known", "last_seen", "pheromone", "grid", "state")}
+        # 64-bit views for aging time marks eight at a time; a stand-in when
+        # planes do not start on 8-byte boundaries (the kernels then go bytewise).
+        for name in ("grid", "state"):
+            words = self._flat[name].view(torch.int64) if (N * N) % 8 == 0 else zeros(1, dtype=torch.int64)
+            self._flat[name + "_words"] = words
+
+        # Each kernel with the state bound once; only the listed arguments vary per call.
+        f = self._flat
+        mask = torch.ones(B, dtype=torch.uint8, device=device)
+        self._reset = BoundKernel(self.kernels.reset, [
+            mask, self._no_override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
+            self.agent_floats, self.history, self.targets, f["known"], f["last_seen"], f["pheromone"],
+            self.pheromone_cells, f["grid"], f["state"]], varying=(0, 1))
+        self._move = BoundKernel(self.kernels.move, [
+            zeros(B, U), mask, f["pool"], self.env_info, self.agent_ints, self.history, self.targets,
+            f["pheromone"], self.pheromone_cells, f["grid"], f["state"]], varying=(0, 1))
+        self._sense_merge_observe = BoundKernel(self.kernels.sense_merge_observe, [
+            mask, zeros(B, U, U, dtype=torch.uint8), 1, f["pool"], self.env_info, self.seeable_cells, self.seeable_words,
+            self.agent_ints, self.agent_floats, self.targets, f["known"], f["last_seen"], f["pheromone"],
+            self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"], f["state_words"]],
+            varying=(0, 1, 2))
 
     # ----------------------------------------------------------------- views
     @property
@@ -227,10 +263,7 @@ class Simulator:
         Call :meth:`sense_and_observe` with ``stepping=False`` next.
         """
         override = self._no_override if map_override is None else map_override
-        f = self._flat
-        self.kernels.reset(mask, override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
-                           self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
-                           f["pheromone"], f["grid"], f["state"])
+        self._reset(mask, override)
 
     def move(self, actions: torch.Tensor, mask: torch.Tensor) -> None:
         """Phases 1 and 2: agent moves, target walk, trails, pheromone deposit.
@@ -239,9 +272,7 @@ class Simulator:
             actions: int32 [B, U] in 0..3 (validated by the caller).
             mask: uint8 [B], nonzero for environments that step.
         """
-        f = self._flat
-        self.kernels.move(actions, mask, f["pool"], self.env_info, self.agent_ints, self.history,
-                          self.targets, f["pheromone"], f["grid"], f["state"])
+        self._move(actions, mask)
 
     def sense_and_observe(self, links: torch.Tensor, mask: torch.Tensor, stepping: bool = True) -> None:
         """Phases 3 to 5: sensing, map exchange over ``links``, evaporation, observations.
@@ -253,7 +284,4 @@ class Simulator:
             stepping: False right after a reset: targets are not found and
                 the fresh pheromone field does not evaporate.
         """
-        f = self._flat
-        self.kernels.sense_merge_observe(mask, links, int(stepping), f["pool"], self.env_info, self.seeable_cells,
-                                         self.agent_ints, self.agent_floats, self.targets, f["known"],
-                                         f["last_seen"], f["pheromone"], self.window, f["grid"], f["state"])
+        self._sense_merge_observe(mask, links, int(stepping))

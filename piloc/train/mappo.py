@@ -213,7 +213,7 @@ def value_loss(new_value: torch.Tensor, old_value: torch.Tensor, target: torch.T
 
 # ============================================================ environment state (exact resume)
 # Simulator tensors that hold the map pool, not a world's state.
-_CONSTANT_SIM_TENSORS = {"pool", "free_cells", "seeable_cells"}
+_CONSTANT_SIM_TENSORS = {"pool", "free_cells", "seeable_cells", "seeable_words"}
 
 
 def env_state_dict(env) -> dict:
@@ -235,6 +235,14 @@ def env_state_dict(env) -> dict:
 
 def load_env_state_dict(env, state: dict) -> None:
     """Restore :func:`env_state_dict` in place (views of the tensors stay valid)."""
+    current = env_state_dict(env)
+    for part in ("sim", "env"):
+        missing = sorted(set(current[part]) - set(state[part]))
+        if missing:
+            raise ValueError(
+                f"checkpoint has no environment tensor {', '.join(map(repr, missing))}: it was written by an "
+                f"older piloc, so the run cannot resume exactly; start a new run (its weights still load)"
+            )
     for owner, saved in ((env.sim, state["sim"]), (env, state["env"])):
         for name, value in saved.items():
             target = getattr(owner, name, None)

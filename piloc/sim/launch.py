@@ -1,0 +1,122 @@
+"""Launching a Taichi kernel with its state arrays bound once.
+
+Taichi's public call path inspects every argument on every launch: for a
+torch tensor it looks up the dtype, checks contiguity and device, and builds
+the argument record, which costs about 23 us per tensor on this project's
+2-core machine, against 20 us for the launch itself. The simulator passes
+the same state tensors on every step, so :class:`BoundKernel` fills a launch
+context with them once and, per call, sets only the arguments that change
+(the actions, the link mask, a flag).
+
+This uses three of Taichi's internal objects (the compiled kernel, its
+launch context and the program's launcher), which exist in the pinned
+taichi 1.7.4. Where they are missing, where the backend copies arrays in
+and out at each launch (Vulkan, or tensors on another device), or when
+``PILOC_PLAIN_LAUNCH=1`` is set, it falls back to the public call path, so
+results never depend on which path ran (``tests/test_sim_launch.py``).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Sequence
+
+import torch
+
+PLAIN_LAUNCH_VARIABLE = "PILOC_PLAIN_LAUNCH"
+
+
+class BoundKernel:
+    """A kernel whose arguments are fixed except at the ``varying`` positions.
+
+    Args:
+        kernel: a ``@ti.kernel`` with no template arguments.
+        args: one value per kernel argument, in order. Tensors at fixed
+            positions must outlive this object and keep their storage: the
+            launch context holds their addresses.
+        varying: positions given anew at each call, in this order. The
+            values in ``args`` there are samples: a later tensor must have
+            the sample's dtype, shape and device, and be contiguous.
+    """
+
+    def __init__(self, kernel, args: Sequence, varying: Sequence[int] = ()):
+        self._kernel = kernel
+        self._args = list(args)
+        self._varying = tuple(varying)
+        self._samples = {i: _signature(self._args[i]) for i in self._varying}
+        self._bound = None if os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1" else _bind(kernel, self._args)
+
+    @property
+    def is_bound(self) -> bool:
+        """True when calls skip Taichi's argument inspection."""
+        return self._bound is not None
+
+    def __call__(self, *values) -> None:
+        if len(values) != len(self._varying):
+            raise TypeError(f"expected {len(self._varying)} varying arguments, got {len(values)}")
+        for position, value in zip(self._varying, values):
+            if _signature(value) != self._samples[position]:
+                raise ValueError(
+                    f"argument {position} of {self._kernel.__name__} must be {self._samples[position]}, "
+                    f"got {_signature(value)}"
+                )
+        if self._bound is None:
+            args = self._args
+            for position, value in zip(self._varying, values):
+                args[position] = value
+            self._kernel(*args)
+            return
+        program, compiled, context = self._bound
+        for position, value in zip(self._varying, values):
+            if isinstance(value, torch.Tensor):
+                if not value.is_contiguous():
+                    raise ValueError(f"argument {position} of {self._kernel.__name__} must be contiguous")
+                context.set_arg_external_array_with_shape(
+                    (position,), value.data_ptr(), value.element_size() * value.numel(), list(value.shape), 0
+                )
+            else:
+                context.set_arg_int((position,), int(value))
+        program.launch_kernel(compiled, context)
+
+
+def _signature(value):
+    if isinstance(value, torch.Tensor):
+        return ("tensor", value.dtype, tuple(value.shape), value.device.type)
+    return ("int",)
+
+
+def _bind(kernel, args):
+    """(program, compiled kernel, filled launch context), or None where binding does not apply."""
+    try:
+        import taichi as ti
+        from taichi.lang import impl
+
+        arch = impl.current_cfg().arch
+        on_cuda = arch == ti.cuda
+        if arch not in (ti.cpu, ti.x64, ti.arm64) and not on_cuda:
+            return None
+        for value in args:
+            if isinstance(value, torch.Tensor):
+                if value.device.type != ("cuda" if on_cuda else "cpu") or not value.is_contiguous():
+                    return None
+                if value.requires_grad:
+                    return None
+            elif not isinstance(value, int):
+                return None
+        primal = kernel._primal
+        key = primal.ensure_compiled(*args)
+        taichi_kernel = primal.compiled_kernels[key]
+        program = impl.get_runtime().prog
+        compiled = program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)
+        context = taichi_kernel.make_launch_context()
+        for position, value in enumerate(args):
+            if isinstance(value, torch.Tensor):
+                context.set_arg_external_array_with_shape(
+                    (position,), value.data_ptr(), value.element_size() * value.numel(), list(value.shape), 0
+                )
+            else:
+                context.set_arg_int((position,), value)
+        return program, compiled, context
+    except (AttributeError, KeyError, TypeError, ImportError):
+        # Another Taichi version: its internals differ, so use the public path.
+        return None
