@@ -3,7 +3,7 @@ fallback and the Frontier baseline.
 
 Everything here reads the simulator's live state and never writes it:
 ``known`` uint8 [B, U, N, N] (the agent's obstacle map M_o: 0 unknown,
-1 free, 2 obstacle), ``last_seen`` int32 [B, U, N, N] (-1 never),
+1 free, 2 obstacle), ``last_seen`` int16 [B, U, N, N] (-1 never),
 ``history`` int32 [B, U, H, 2] (``[..., 0, :]`` is the cell now) and
 ``env_info`` (step ``t``, seed, episode, map). The planners are called
 between steps: they see the state after the last sensing and map exchange,
@@ -98,6 +98,7 @@ ints2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 ints3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
 ints4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
 bytes1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
+shorts1 = ti.types.ndarray(dtype=ti.i16, ndim=1)
 
 
 def saturation_age(config) -> int:
@@ -258,7 +259,7 @@ def _build(N, U, SATURATION):
                                         frontier = near
                                         if stop_at_frontier:
                                             stop = 1
-                            seen = last_seen[map_base + near]
+                            seen = ti.i32(last_seen[map_base + near])
                             age = SATURATION
                             if seen >= 0:
                                 age = ti.min(t - seen, SATURATION)
@@ -280,7 +281,7 @@ def _build(N, U, SATURATION):
         return goal_first
 
     @ti.kernel
-    def plan(plans: ints3, env_info: ints2, history: ints4, known: bytes1, last_seen: ints1, workspace: ints1):
+    def plan(plans: ints3, env_info: ints2, history: ints4, known: bytes1, last_seen: shorts1, workspace: ints1):
         """One planner call for every environment (see :class:`GridSearch`)."""
         for b in range(env_info.shape[0]):
             task = workspace[TASK]
@@ -308,7 +309,7 @@ def _build(N, U, SATURATION):
                     elif workspace[EXPLORED] != 0 and plans[b, i, KIND] == KIND_FRONTIER:
                         if is_frontier(known, map_base, goal) == 0:
                             done = 1
-                    elif last_seen[map_base + goal] > plans[b, i, SINCE]:
+                    elif ti.i32(last_seen[map_base + goal]) > plans[b, i, SINCE]:
                         done = 1
                     if done:
                         plans[b, i, GOAL] = -1

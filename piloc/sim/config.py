@@ -66,7 +66,7 @@ class WorldConfig:
             "pheromone_window": (int, 0, 2 * n + 1, True),
             "time_mark_max": (float, 0.0, math.inf, False),
             "time_mark_rate": (float, 0.0, math.inf, False),
-            "max_steps": (int, 1, 2**30, True),
+            "max_steps": (int, 1, 32767, True),  # last_seen steps are int16
             "history_length": (int, 3, 64, True),
         }
         if not isinstance(self.pheromone_observation, bool):

@@ -66,6 +66,7 @@ CODE_FREE, CODE_UNKNOWN, CODE_OBSTACLE = 0, 127, 255
 TRAIL_CODES = (255, 170, 85)
 
 ints1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+shorts1 = ti.types.ndarray(dtype=ti.i16, ndim=1)
 ints2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 ints3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
 ints4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
@@ -106,7 +107,8 @@ def occupancy_code(known: ti.i32) -> ti.u8:
     return code
 
 
-def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes: np.ndarray) -> types.SimpleNamespace:
+def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes: np.ndarray,
+                  masks) -> types.SimpleNamespace:
     """Compile-time specialised kernels for one world shape.
 
     Args:
@@ -115,6 +117,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         sight_index: int32 [2R+1, 2R+1] offset -> row of ``sight``, -1 out of range.
         mark_codes: uint8 [A+1] byte code of a cell last seen ``age`` steps
             ago, for ``age`` up to the age A at which the mark saturates.
+        masks: the same geometry as bit masks (``piloc.sim.los.SightMasks``).
     Returns:
         a namespace with the kernels ``reset``, ``move`` and ``sense_merge_observe``.
     """
@@ -161,6 +164,47 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     break
         return seen
 
+    # Line of sight by bit masks: one read per cell around the agent, then a
+    # few AND operations per view offset, instead of walking every ray. Up to
+    # 8 words (256 cells, view radius < 9); wider views walk the rays.
+    MASK_WORDS = masks.words
+    USE_MASKS = MASK_WORDS <= 8
+    DOMAIN = len(masks.domain)
+    domain_field = ti.field(ti.i32, shape=masks.domain.shape)
+    domain_field.from_numpy(masks.domain)
+    ray_field = ti.field(ti.u32, shape=masks.rays.shape)
+    ray_field.from_numpy(masks.rays)
+
+    @ti.func
+    def blocked_cells(pool: ti.template(), m, row, col):
+        """u32 x MASK_WORDS: bit d set where the view domain's cell d around
+        (row, col) is an obstacle or off the grid (unused without masks)."""
+        blocked = ti.Vector.zero(ti.u32, MASK_WORDS if USE_MASKS else 1)
+        if ti.static(USE_MASKS):
+            for w in ti.static(range(MASK_WORDS)):
+                bits = ti.u32(0)
+                for j in range(ti.static(min(32, DOMAIN - 32 * w))):
+                    d = 32 * w + j
+                    if is_free(pool, m, row + domain_field[d, 0], col + domain_field[d, 1]) == 0:
+                        bits |= ti.u32(1) << ti.u32(j)
+                blocked[w] = bits
+        return blocked
+
+    @ti.func
+    def in_sight(pool: ti.template(), m, row, col, k, blocked) -> ti.i32:
+        """:func:`visible`, from ``blocked_cells(pool, m, row, col)`` where masks are used."""
+        seen = 0
+        if ti.static(USE_MASKS):
+            r, c = row + sight_field[k, 1], col + sight_field[k, 2]
+            if 0 <= r < N and 0 <= c < N:
+                crossing = ti.u32(0)
+                for w in ti.static(range(MASK_WORDS)):
+                    crossing |= blocked[w] & ray_field[k, w]
+                seen = ti.select(crossing == ti.u32(0), 1, 0)
+        else:
+            seen = visible(pool, m, row, col, k)
+        return seen
+
     # With the default rate the code is exactly min(age, 250): skip the table lookup.
     MARKS_ARE_AGES = bool(np.array_equal(mark_codes, np.minimum(np.arange(len(mark_codes)), 250)))
     # Mark planes age eight bytes at a time when every plane starts on a word.
@@ -179,7 +223,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     @ti.kernel
     def reset(mask: bytes1, map_override: ints1, pool: bytes1, free_cells: ints2, env_info: ints2,
               agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
-              known: bytes1, last_seen: ints1, pheromone: floats1, pheromone_cells: ints2,
+              known: bytes1, last_seen: shorts1, pheromone: floats1, pheromone_cells: ints2,
               grid: bytes1, state: bytes1):
         n_maps = pool.shape[0] // NN
         for b in range(mask.shape[0]):
@@ -232,7 +276,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     grid_base = (b * U + i) * 3 * NN
                     for cell in range(NN):
                         known[base + cell] = ti.u8(0)
-                        last_seen[base + cell] = -1
+                        last_seen[base + cell] = ti.i16(-1)
                         grid[grid_base + cell] = ti.u8(CODE_UNKNOWN)
                         grid[grid_base + NN + cell] = ti.u8(255)
                         grid[grid_base + 2 * NN + cell] = ti.u8(0)
@@ -338,25 +382,28 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
             grid_base = (b * U + i) * 3 * NN
             revealed = 0
             reexplore = ti.f32(0.0)
+            blocked = blocked_cells(pool, m, row, col)
             for k in range(sight_field.shape[0]):
-                if visible(pool, m, row, col, k):
+                if in_sight(pool, m, row, col, k, blocked):
                     cell = (row + sight_field[k, 1]) * N + col + sight_field[k, 2]
-                    if pool[m * NN + cell] != 0:
-                        if known[base + cell] == 0:
+                    free = pool[m * NN + cell] != 0
+                    if known[base + cell] == 0:
+                        # New to this agent. A cell it knew is already in its map
+                        # and in the union, so only new cells are written.
+                        level, code = 2, ti.u8(CODE_OBSTACLE)
+                        if free:
+                            level, code = 1, ti.u8(CODE_FREE)
                             revealed += 1
-                        seen = last_seen[base + cell]
+                        known[base + cell] = ti.u8(level)
+                        grid[grid_base + cell] = code
+                        state[b * 4 * NN + cell] = code
+                    if free:
+                        seen = ti.i32(last_seen[base + cell])
                         mark = ti.f32(MARK_MAX)
                         if seen >= 0:
                             mark = ti.min(ti.f32(MARK_MAX), ti.f32(RATE) * ti.f32(t - seen))
                         reexplore += ti.f32(1.0) + mark / ti.f32(MARK_MAX)
-                        known[base + cell] = ti.u8(1)
-                        grid[grid_base + cell] = ti.u8(CODE_FREE)
-                        state[b * 4 * NN + cell] = ti.u8(CODE_FREE)
-                    else:
-                        known[base + cell] = ti.u8(2)
-                        grid[grid_base + cell] = ti.u8(CODE_OBSTACLE)
-                        state[b * 4 * NN + cell] = ti.u8(CODE_OBSTACLE)
-                    last_seen[base + cell] = t
+                    last_seen[base + cell] = ti.cast(t, ti.i16)
                     if ti.static(MARKS_ARE_AGES):
                         # Seen now: age 0 for the agent and for the union (module doc).
                         grid[grid_base + NN + cell] = ti.u8(0)
@@ -371,7 +418,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                         dx = targets[b, g, TARGET_COL] - col
                         if -REACH <= dy <= REACH and -REACH <= dx <= REACH:
                             k = index_field[dy + REACH, dx + REACH]
-                            if k >= 0 and visible(pool, m, row, col, k):
+                            if k >= 0 and in_sight(pool, m, row, col, k, blocked):
                                 found += 1
                                 targets[b, g, TARGET_FOUND] = 2
             agent_ints[b, i, AGENT_FOUND] = found
@@ -464,7 +511,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 cell = seeable_cells[m, n]
                 cell_seen = ti.Vector.zero(ti.i32, U)
                 for i in ti.static(range(U)):
-                    cell_seen[i] = last_seen[(b * U + i) * NN + cell]
+                    cell_seen[i] = ti.i32(last_seen[(b * U + i) * NN + cell])
                 merged_seen = cell_seen
                 if any_link:
                     # Each agent merges the *pre-exchange* maps of the agents it hears,
@@ -483,7 +530,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                             known[(b * U + i) * NN + cell] = ti.u8(merged_known)
                             grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
                         if merged_seen[i] != cell_seen[i]:
-                            last_seen[(b * U + i) * NN + cell] = merged_seen[i]
+                            last_seen[(b * U + i) * NN + cell] = ti.cast(merged_seen[i], ti.i16)
                             if ti.static(MARKS_ARE_AGES):
                                 grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
                 if ti.static(not MARKS_ARE_AGES):
@@ -504,7 +551,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     @ti.kernel
     def sense_merge_observe(mask: bytes1, links: bytes3, stepping: ti.i32, pool: bytes1, env_info: ints2,
                             seeable_cells: ints2, seeable_words: ints2, agent_ints: ints3, agent_floats: floats3, targets: ints3,
-                            known: bytes1, last_seen: ints1, pheromone: floats1, pheromone_cells: ints2,
+                            known: bytes1, last_seen: shorts1, pheromone: floats1, pheromone_cells: ints2,
                             window: floats4, grid: bytes1, state: bytes1, grid_words: words1, state_words: words1):
         """Phases 3-5, one environment per task so its cells stay in cache from sensing
         to the last time mark. ``stepping=0`` after a reset: no target finding, no

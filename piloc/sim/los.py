@@ -118,3 +118,48 @@ def sight_table(radius: float) -> SightTable:
         ray_lengths=np.asarray([len(r) for r in rays], dtype=np.int32),
         index=index,
     )
+
+
+@dataclass(frozen=True)
+class SightMasks:
+    """The same geometry as bit masks, for testing all rays of a view at once.
+
+    Attributes:
+        domain: int32 [D, 2], every offset a view can depend on: the K view
+            offsets first, in :class:`SightTable` order, then any ray cell
+            that is not itself in range.
+        rays: uint32 [K, W], bit ``d % 32`` of word ``d // 32`` set when
+            ``domain[d]`` lies strictly between the agent and offset ``k``;
+            ``W = ceil(D / 32)``.
+
+    With ``blocked`` the same bits set for the domain cells that are
+    obstacles or off the grid, offset ``k`` on the grid is seen exactly when
+    ``rays[k] & blocked`` is zero in every word.
+    """
+
+    domain: np.ndarray
+    rays: np.ndarray
+
+    @property
+    def words(self) -> int:
+        return self.rays.shape[1]
+
+
+@functools.lru_cache(maxsize=None)
+def sight_masks(radius: float) -> SightMasks:
+    """Build (once per radius) the bit-mask form of :func:`sight_table`."""
+    table = sight_table(radius)
+    domain = [tuple(offset) for offset in table.offsets.tolist()]
+    position = {offset: d for d, offset in enumerate(domain)}
+    for k, length in enumerate(table.ray_lengths):
+        for cell in table.rays[k, :length].tolist():
+            if tuple(cell) not in position:
+                position[tuple(cell)] = len(domain)
+                domain.append(tuple(cell))
+    words = -(-len(domain) // 32)
+    rays = np.zeros((len(table.offsets), words), dtype=np.uint32)
+    for k, length in enumerate(table.ray_lengths):
+        for cell in table.rays[k, :length].tolist():
+            d = position[tuple(cell)]
+            rays[k, d // 32] |= np.uint32(1 << (d % 32))
+    return SightMasks(domain=np.asarray(domain, dtype=np.int32).reshape(-1, 2), rays=rays)

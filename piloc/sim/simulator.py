@@ -16,7 +16,7 @@ from piloc.sim import kernels as K
 from piloc.sim.backend import start_taichi
 from piloc.sim.config import WorldConfig
 from piloc.sim.launch import BoundKernel
-from piloc.sim.los import sight_table
+from piloc.sim.los import sight_masks, sight_table
 
 
 def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None
@@ -118,7 +118,8 @@ def compiled_kernels(config: WorldConfig):
                 if f.name not in _NOT_COMPILED_IN)
     if key not in _KERNELS:
         sight, sight_index = pack_sight(config.view_radius)
-        _KERNELS[key] = K.build_kernels(config, sight, sight_index, mark_code_table(config))
+        _KERNELS[key] = K.build_kernels(config, sight, sight_index, mark_code_table(config),
+                                        sight_masks(float(config.view_radius)))
     return _KERNELS[key]
 
 
@@ -140,7 +141,7 @@ class Simulator:
         ``env_info`` int32 [B, 5], ``agent_ints`` int32 [B, U, 5],
         ``agent_floats`` float32 [B, U, 3], ``history`` int32 [B, U, H, 2],
         ``targets`` int32 [B, G, 3], ``known`` uint8 [B, U, N, N]
-        (0 unknown, 1 free, 2 obstacle), ``last_seen`` int32 [B, U, N, N]
+        (0 unknown, 1 free, 2 obstacle), ``last_seen`` int16 [B, U, N, N]
         (-1 never), ``pheromone`` float32 [B, N, N], ``pheromone_cells`` int32
         [B, 1 + F]: the count of cells with nonzero pheromone, then their flat
         indices in the order they were first scented.
@@ -176,7 +177,7 @@ class Simulator:
         self.history = zeros(B, U, H, 2)
         self.targets = zeros(B, G, 3)
         self.known = zeros(B, U, N, N, dtype=torch.uint8)
-        self.last_seen = torch.full((B, U, N, N), -1, dtype=torch.int32, device=device)
+        self.last_seen = torch.full((B, U, N, N), -1, dtype=torch.int16, device=device)
         self.pheromone = zeros(B, N, N, dtype=torch.float32)
         # Cells with pheromone, listed so that evaporation visits only them.
         self.pheromone_cells = zeros(B, free_cells.shape[1])
