@@ -29,7 +29,6 @@ their rewards are 0 and they stay ``terminated``/``truncated`` until ``reset``.
 from __future__ import annotations
 
 import functools
-import math
 
 from collections.abc import Callable, Sequence
 
@@ -38,7 +37,7 @@ import torch
 
 from piloc.sim import hashing
 from piloc.sim.config import WorldConfig
-from piloc.sim.simulator import Simulator
+from piloc.sim.simulator import Simulator, range_limit
 
 OBSERVATION_KEYS = ("grid", "pheromone", "state")
 
@@ -53,9 +52,7 @@ def within_range(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
     # distance <= c, in a few integer tensor operations.
     delta = positions[:, :, None, :] - positions[:, None, :, :]
     distance_sq = (delta * delta).sum(-1, dtype=torch.int32)
-    square = comm_range * comm_range
-    limit = 2**31 - 1 if square >= 2**31 - 1 else math.floor(square)
-    linked = distance_sq <= limit
+    linked = distance_sq <= range_limit(comm_range)
     linked &= _off_diagonal(positions.shape[1], positions.device)
     return linked
 
@@ -76,6 +73,7 @@ class RangeComm:
 
     def __init__(self, comm_range: float, map_size: int):
         self.comm_range = comm_range
+        self.range_links = comm_range  # links() is the range graph: the step kernel may build it
         self.message_bytes = 5 * map_size**2
 
     def links(self, positions: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
@@ -223,9 +221,14 @@ class PilocEnv:
         if self.planner is not None:
             actions = self._call_plugin("fallback planner", "override", self.planner.override, actions)
             info["fallback"] = self.planner.active()
-        sim.move(actions, mask)
-        links = self._links()
-        sim.sense_and_observe(links, mask)
+        in_range = getattr(self.comm, "range_links", None)
+        if in_range is not None:
+            # The strategy's links are exactly the range graph: one fused kernel.
+            links = sim.step_in_range(actions, mask, float(in_range))
+        else:
+            sim.move(actions, mask)
+            links = self._links()
+            sim.sense_and_observe(links, mask)
         stepped = mask.to(torch.float32)
         messages, sent_bytes = self._call_plugin("comm strategy", "cost", self.comm.cost, links)
         messages, sent_bytes = messages * stepped, sent_bytes * stepped

@@ -100,6 +100,13 @@ class CommStrategy:
     #: obstacle map (1 byte a cell) plus last-seen steps (4 bytes a cell).
     message_bytes: int = 0
 
+    #: Set to a range ``c`` when :meth:`links` is exactly the single-hop range
+    #: graph (agents i != j linked when their distance is at most ``c`` cells).
+    #: The engine then builds those links inside its step kernel, in the same
+    #: task as the moves and sensing, and does not call :meth:`links`; the
+    #: result is the same. None (the default): :meth:`links` is called.
+    range_links: float | None = None
+
     def bind(self, context: BuildContext) -> None:
         """Called once by the engine before the first step."""
         if not self.message_bytes:

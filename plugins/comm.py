@@ -72,6 +72,7 @@ class RangeComm(CommStrategy):
 
     def __init__(self, comm_range: float):
         self.comm_range = comm_range
+        self.range_links = comm_range  # links() below is the range graph; the kernel builds it
 
     def links(self, positions, step):
         return within_range(positions, self.comm_range).view(torch.uint8)

@@ -18,8 +18,8 @@ def make_env(monkeypatch, plain: bool) -> PilocEnv:
 
 def test_bound_and_plain_launches_give_the_same_worlds(monkeypatch):
     bound, plain = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=True)
-    assert bound.sim._move.is_bound and bound.sim._sense_merge_observe.is_bound and bound.sim._reset.is_bound
-    assert not plain.sim._move.is_bound
+    assert bound.sim._step.is_bound and bound.sim._reset.is_bound
+    assert not plain.sim._step.is_bound and not plain.sim._reset.is_bound
     bound.reset(seed=11)
     plain.reset(seed=11)
     rng = np.random.default_rng(0)
@@ -36,5 +36,27 @@ def test_bound_and_plain_launches_give_the_same_worlds(monkeypatch):
 def test_a_varying_argument_of_another_shape_is_refused(monkeypatch):
     env = make_env(monkeypatch, plain=False)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"argument 0 of move must be .*\(4, 3\)"):
+    with pytest.raises(ValueError, match=r"argument 0 of step must be .*\(4, 3\)"):
         env.sim.move(torch.zeros(4, 2, dtype=torch.int32), env.active)
+
+
+def test_fused_range_step_matches_move_links_sense(monkeypatch):
+    """A comm strategy with ``range_links`` takes the one-kernel step; results are the same."""
+    fused, split = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=False)
+    split.comm.range_links = None  # the same strategy, through move, links() and sense
+    assert fused.comm.range_links == fused.config.comm_range
+    fused.reset(seed=5)
+    split.reset(seed=5)
+    rng = np.random.default_rng(1)
+    linked_steps = 0
+    for _ in range(60):
+        actions = torch.from_numpy(rng.integers(0, 4, size=(4, 3)))
+        _, reward_fused, _, _, info_fused = fused.step(actions)
+        _, reward_split, _, _, info_split = split.step(actions)
+        assert torch.equal(reward_fused, reward_split)
+        assert torch.equal(info_fused["messages"], info_split["messages"])
+        linked_steps += int(info_fused["messages"].sum() > 0)
+    assert linked_steps > 5, "agents should have been in range on several steps"
+    for name, value in vars(fused.sim).items():
+        if isinstance(value, torch.Tensor) and name != "links":
+            assert torch.equal(value, getattr(split.sim, name)), f"simulator tensor {name} differs"

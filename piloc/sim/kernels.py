@@ -8,27 +8,44 @@ Here the same phases are arranged for speed:
   to 1-D and are indexed by hand: row bases are computed once per row and
   the inner loop walks contiguous memory (multi-dimensional ndarray indexing
   costs several times more per element on the CPU).
-* The outermost loop of each kernel is the parallel one (environments, or
-  environments x rows); inner loops are plain.
+* The outermost loop of each kernel is the parallel one, over
+  environments; each environment is one task, so its cells stay in cache
+  from the move to the last time mark. Inner loops are plain.
 * Shapes and settings are compile-time constants: :func:`build_kernels` is
   called once per world shape, so loops over agents unroll and every
   constant folds. Small constant tables (line of sight, mark codes) live in
-  Taichi fields rather than arguments, since each argument costs launch time.
-* Two kernels per step: ``move`` (agent moves, target walk, trails,
-  pheromone deposit) and ``sense_merge_observe`` (sensing, map exchange,
-  evaporation, time marks). The comm strategy picks the links in between,
-  from the new positions. The second kernel gives each environment to one
-  task, so that environment's cells stay in cache from sensing to the last
-  time mark. Evaporation waits for the pass over the cells that the kernel
-  makes anyway; sensing reads the not yet evaporated field times
-  ``1 - lambda``, which is the same float32 product the reference computes.
-* Observations are updated, not rebuilt. Only a map's *seeable* cells (free
-  cells and obstacles with a free 8-neighbour; nothing else can ever be in
-  view) can change, so the one pass per step walks each map's list of
-  seeable cells, a third of the grid on the dungeon maps. Occupancy codes
-  are written where sensing or a merge changes a cell, trail and agent
-  cells where agents move; only time marks and pheromone, which change
-  everywhere, need the pass. ``reset`` writes the blank observation once.
+  Taichi fields rather than arguments. The simulator binds every argument
+  once (``piloc.sim.launch``), so a launch costs about 20 us.
+* One ``step`` kernel runs the phases it is asked for: the move (agent
+  moves, target walk, trails, pheromone deposit), then the sensing
+  (evaporation, aging of time marks, sensing, map exchange). A comm
+  strategy picks the links in between from the new positions, so a step
+  is two launches; when the strategy's links are the plain range graph
+  the kernel builds them itself and a step is one launch, one task per
+  environment from the move to the last time mark.
+* At B = 1024 a step is bound by the memory it touches, so the state is
+  small (``last_seen`` is int16) and the kernels touch as little as they
+  can:
+
+  - Time marks are aged in place. With the default rate a mark's byte code
+    is its age, min(t - last_seen, 250), so one step adds 1 to every code
+    below 250 (255, never seen, stays). That runs eight codes at a time on
+    64-bit words, over only the words holding a map's *seeable* cells (free
+    cells and obstacles with a free 8-neighbour; nothing else is ever in
+    view). Sensing writes code 0 where it looks, a merge the code of the
+    later step it brings. With any other rate the codes are rebuilt from
+    ``last_seen`` over the seeable cells each step.
+  - Pheromone is nonzero only on cells agents have stood on, so each
+    environment lists those cells (``pheromone_cells``) and evaporation
+    walks the list: the same float32 products as the reference's
+    whole-field pass, and a cell leaves the list when it reaches 0.
+  - Line of sight reads the cells around the agent once into a bit mask of
+    blocked cells and tests each view offset's ray against it with a few
+    AND operations (``piloc.sim.los.sight_masks``); views of more than 256
+    cells walk the rays instead.
+  - Occupancy codes are written only where a cell is new to an agent (or
+    arrives in a merge), trail and agent cells where agents move.
+    ``reset`` writes the blank observation once.
 
 Packed layouts:
 
@@ -40,7 +57,10 @@ Packed layouts:
 * ``targets`` int32 [B, G, 3]: row, col, found (0 no, 1 yes; 2 only while
   sensing: found this step by an earlier agent, which still counts for later ones).
 * ``free_cells`` int32 [M, 1 + F]: count of free cells, then their flat indices.
-* ``seeable_cells`` int32 [M, 1 + S]: the same for the seeable cells.
+* ``seeable_cells`` int32 [M, 1 + S]: the same for the seeable cells;
+  ``seeable_words`` int32 [M, 1 + W]: the same for the 8-cell words that hold one.
+* ``pheromone_cells`` int32 [B, 1 + F]: count of cells with pheromone, then their flat indices.
+* ``last_seen`` int16 [B, U, N, N] (-1 never) and ``known`` uint8 [B, U, N, N], flat.
 * ``grid`` uint8 [B, U, 3, N, N] and ``state`` uint8 [B, 4, N, N], flat.
 """
 
@@ -56,6 +76,9 @@ ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW = range(5)
 AGENT_ROW, AGENT_COL, AGENT_COLLIDED, AGENT_REVEALED, AGENT_FOUND = range(5)
 AGENT_REEXPLORE, AGENT_PHEROMONE, AGENT_PHEROMONE_BEFORE = range(3)
 TARGET_ROW, TARGET_COL, TARGET_FOUND = range(3)
+
+# Phase bits of the ``step`` kernel.
+PHASE_MOVE, PHASE_RANGE_LINKS, PHASE_SENSE, PHASE_STEPPING = 1, 2, 4, 8
 
 # Action deltas in the paper's order: left, up, right, down.
 MOVE_ROWS = (0, -1, 0, 1)
@@ -119,7 +142,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
             ago, for ``age`` up to the age A at which the mark saturates.
         masks: the same geometry as bit masks (``piloc.sim.los.SightMasks``).
     Returns:
-        a namespace with the kernels ``reset``, ``move`` and ``sense_merge_observe``.
+        a namespace with the kernels ``reset`` and ``step``.
     """
     U, G, H, N = config.n_agents, config.n_targets, config.history_length, config.map_size
     NN = N * N
@@ -376,7 +399,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                   grid: ti.template(), state: ti.template()):
         m = env_info[b, ENV_MAP]
         t = env_info[b, ENV_T]
-        for i in ti.static(range(U)):
+        for i in range(U):  # not unrolled: one copy of the sensing code compiles much faster
             row, col = agent_ints[b, i, AGENT_ROW], agent_ints[b, i, AGENT_COL]
             base = (b * U + i) * NN
             grid_base = (b * U + i) * 3 * NN
@@ -541,29 +564,45 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
 
     @ti.kernel
-    def move(actions: ints2, mask: bytes1, pool: bytes1, env_info: ints2, agent_ints: ints3,
-             history: ints4, targets: ints3, pheromone: floats1, pheromone_cells: ints2, grid: bytes1, state: bytes1):
-        """Phases 1-2: moves, target walk, trails, pheromone deposit."""
+    def step(actions: ints2, mask: bytes1, phases: ti.i32, limit: ti.i32, links: bytes3, pool: bytes1,
+             env_info: ints2, seeable_cells: ints2, seeable_words: ints2, agent_ints: ints3, agent_floats: floats3,
+             history: ints4, targets: ints3, known: bytes1, last_seen: shorts1, pheromone: floats1,
+             pheromone_cells: ints2, window: floats4, grid: bytes1, state: bytes1,
+             grid_words: words1, state_words: words1):
+        """The phases of a step that ``phases`` names (bits, see :data:`PHASE_MOVE` ...), one
+        task per environment so its cells stay in cache from the move to the last time mark.
+
+        ``PHASE_MOVE``: phases 1-2, moves, target walk, trails, pheromone deposit.
+        ``PHASE_RANGE_LINKS``: then write ``links`` as the range graph, agents i != j
+        linked when their squared distance is at most ``limit``.
+        ``PHASE_SENSE``: phases 3-5, sensing, map exchange along ``links``, observations;
+        with ``PHASE_STEPPING`` also evaporation, aging and target finding (not right
+        after a reset). One kernel for all of them compiles the sensing code once.
+        """
         for b in range(mask.shape[0]):
             if mask[b] != 0:
-                move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone, pheromone_cells, grid, state)
+                if phases & PHASE_MOVE:
+                    move_env(b, actions, pool, env_info, agent_ints, history, targets, pheromone,
+                             pheromone_cells, grid, state)
+                if phases & PHASE_RANGE_LINKS:
+                    for i in ti.static(range(U)):
+                        for j in ti.static(range(U)):
+                            linked = 0
+                            if ti.static(i != j):
+                                dy = agent_ints[b, i, AGENT_ROW] - agent_ints[b, j, AGENT_ROW]
+                                dx = agent_ints[b, i, AGENT_COL] - agent_ints[b, j, AGENT_COL]
+                                if dy * dy + dx * dx <= limit:
+                                    linked = 1
+                            links[b, i, j] = ti.u8(linked)
+                if phases & PHASE_SENSE:
+                    stepping = phases & PHASE_STEPPING
+                    if stepping:
+                        evaporate_env(b, pheromone, pheromone_cells, state)
+                        if ti.static(MARKS_ARE_AGES):
+                            age_marks_env(b, env_info, seeable_cells, seeable_words, grid, state,
+                                          grid_words, state_words)
+                    sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
+                              last_seen, pheromone, window, grid, state)
+                    merge_observe_env(b, links, env_info, seeable_cells, known, last_seen, grid, state)
 
-    @ti.kernel
-    def sense_merge_observe(mask: bytes1, links: bytes3, stepping: ti.i32, pool: bytes1, env_info: ints2,
-                            seeable_cells: ints2, seeable_words: ints2, agent_ints: ints3, agent_floats: floats3, targets: ints3,
-                            known: bytes1, last_seen: shorts1, pheromone: floats1, pheromone_cells: ints2,
-                            window: floats4, grid: bytes1, state: bytes1, grid_words: words1, state_words: words1):
-        """Phases 3-5, one environment per task so its cells stay in cache from sensing
-        to the last time mark. ``stepping=0`` after a reset: no target finding, no
-        evaporation, no aging."""
-        for b in range(mask.shape[0]):
-            if mask[b] != 0:
-                if stepping:
-                    evaporate_env(b, pheromone, pheromone_cells, state)
-                    if ti.static(MARKS_ARE_AGES):
-                        age_marks_env(b, env_info, seeable_cells, seeable_words, grid, state, grid_words, state_words)
-                sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
-                          last_seen, pheromone, window, grid, state)
-                merge_observe_env(b, links, env_info, seeable_cells, known, last_seen, grid, state)
-
-    return types.SimpleNamespace(reset=reset, move=move, sense_merge_observe=sense_merge_observe)
+    return types.SimpleNamespace(reset=reset, step=step)

@@ -8,6 +8,7 @@ reward is and what the agents do come from the caller (``piloc.env``).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import torch
@@ -108,6 +109,12 @@ def mark_code_table(config: WorldConfig) -> np.ndarray:
     return np.asarray([mark_code(age, config) for age in range(oldest + 1)], dtype=np.uint8)
 
 
+def range_limit(comm_range: float) -> int:
+    """The largest squared cell distance within ``comm_range``: floor(c^2), capped at int32."""
+    square = comm_range * comm_range
+    return 2**31 - 1 if square >= 2**31 - 1 else math.floor(square)
+
+
 # Settings the kernels do not bake in; worlds differing only in these share kernels.
 _NOT_COMPILED_IN = ("max_steps", "comm_range")
 
@@ -185,6 +192,7 @@ class Simulator:
         self.window = zeros(B, U, config.window, config.window, dtype=torch.float32)
         self.state = zeros(B, 4, N, N, dtype=torch.uint8)
         self._no_override = torch.full((B,), -1, dtype=torch.int32, device=device)
+        self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
 
         self.kernels = compiled_kernels(config)
         # Flat views of the per-cell arrays, the layout the kernels index by hand.
@@ -203,14 +211,12 @@ class Simulator:
             mask, self._no_override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
             self.agent_floats, self.history, self.targets, f["known"], f["last_seen"], f["pheromone"],
             self.pheromone_cells, f["grid"], f["state"]], varying=(0, 1))
-        self._move = BoundKernel(self.kernels.move, [
-            zeros(B, U), mask, f["pool"], self.env_info, self.agent_ints, self.history, self.targets,
-            f["pheromone"], self.pheromone_cells, f["grid"], f["state"]], varying=(0, 1))
-        self._sense_merge_observe = BoundKernel(self.kernels.sense_merge_observe, [
-            mask, zeros(B, U, U, dtype=torch.uint8), 1, f["pool"], self.env_info, self.seeable_cells, self.seeable_words,
-            self.agent_ints, self.agent_floats, self.targets, f["known"], f["last_seen"], f["pheromone"],
-            self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"], f["state_words"]],
-            varying=(0, 1, 2))
+        self.links = zeros(B, U, U, dtype=torch.uint8)
+        self._step = BoundKernel(self.kernels.step, [
+            zeros(B, U), mask, 0, 0, self.links, f["pool"], self.env_info, self.seeable_cells, self.seeable_words,
+            self.agent_ints, self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
+            f["pheromone"], self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"],
+            f["state_words"]], varying=(0, 1, 2, 3, 4))
 
     # ----------------------------------------------------------------- views
     @property
@@ -273,7 +279,22 @@ class Simulator:
             actions: int32 [B, U] in 0..3 (validated by the caller).
             mask: uint8 [B], nonzero for environments that step.
         """
-        self._move(actions, mask)
+        self._step(actions, mask, K.PHASE_MOVE, 0, self.links)
+
+    def step_in_range(self, actions: torch.Tensor, mask: torch.Tensor, comm_range: float) -> torch.Tensor:
+        """:meth:`move`, range links and :meth:`sense_and_observe` in one kernel launch.
+
+        The same world as ``move``, then ``sense_and_observe`` with
+        ``piloc.env.range_links(positions, comm_range)``, in one task per
+        environment (its cells stay in cache from the move to the last time
+        mark, and no link mask is built in between).
+
+        Returns:
+            uint8 [B, U, U] the links used (``self.links``, rewritten each call).
+        """
+        phases = K.PHASE_MOVE | K.PHASE_RANGE_LINKS | K.PHASE_SENSE | K.PHASE_STEPPING
+        self._step(actions, mask, phases, range_limit(comm_range), self.links)
+        return self.links
 
     def sense_and_observe(self, links: torch.Tensor, mask: torch.Tensor, stepping: bool = True) -> None:
         """Phases 3 to 5: sensing, map exchange over ``links``, evaporation, observations.
@@ -285,4 +306,5 @@ class Simulator:
             stepping: False right after a reset: targets are not found and
                 the fresh pheromone field does not evaporate.
         """
-        self._sense_merge_observe(mask, links, int(stepping))
+        phases = K.PHASE_SENSE | (K.PHASE_STEPPING if stepping else 0)
+        self._step(self._no_actions, mask, phases, 0, links)
