@@ -12,7 +12,10 @@ that each size's resident memory is its own):
 * the peak resident memory of the process.
 
 Medians over ``--steps`` timed steps after ``--warmup`` steps, with uniform
-random actions on the real training maps.
+random actions on the real training maps; then the floor, measured right
+after in the same process. The machine's speed drifts by tens of percent
+between runs, so each size runs ``--repeats`` times and its row is the run
+with the median step/floor ratio, with every run's ratio beside it.
 """
 
 from __future__ import annotations
@@ -115,17 +118,21 @@ def _build_env(config, maps, batch, extra):
 def format_table(rows: list[dict]) -> str:
     header = (
         "| B | variant | step (ms) | agent-steps/s | reference agent-steps/s | floor (ms) | "
-        "step / floor | Taichi / reference | peak RSS (MB) |"
+        "step / floor (runs) | Taichi / reference | peak RSS (MB) |"
     )
     lines = [header, "|" + "---|" * 9]
     for row in rows:
         lines.append(
             f"| {row['batch']} | {row['variant']} | {row['step_ms']:.2f} | {row['agent_steps_per_s']:,.0f} | "
             f"{row['reference_agent_steps_per_s']:,.0f} (on {row['reference_envs']} envs) | "
-            f"{row['floor_ms']:.3f} | {row['step_over_floor']:.1f}x | "
+            f"{row['floor_ms']:.3f} | {row['step_over_floor']:.1f}x ({_runs(row)}) | "
             f"{row['taichi_over_reference']:,.0f}x | {row['peak_rss_mb']:,.0f} |"
         )
     return "\n".join(lines)
+
+
+def _runs(row: dict) -> str:
+    return ", ".join(f"{ratio:.1f}" for ratio in row.get("step_over_floor_runs", [row["step_over_floor"]]))
 
 
 def machine_line() -> str:
@@ -146,18 +153,23 @@ def run(args: argparse.Namespace) -> int:
     variants = [None] + list(args.variant or [])
     for batch in args.sizes:
         for variant in variants:
-            command = [sys.executable, "-m", "piloc.bench.sim_bench", "--one", str(batch),
-                       "--agents", str(args.agents), "--steps", str(args.steps), "--warmup", str(args.warmup),
-                       "--reference-envs", str(args.reference_envs)]
-            if variant:
-                command += ["--extra", variant]
-            result = subprocess.run(command, capture_output=True, text=True)
-            if result.returncode != 0:
-                print(result.stderr, file=sys.stderr)
-                return result.returncode
-            row = json.loads(result.stdout.strip().splitlines()[-1])
+            runs = []
+            for _ in range(args.repeats):
+                command = [sys.executable, "-m", "piloc.bench.sim_bench", "--one", str(batch),
+                           "--agents", str(args.agents), "--steps", str(args.steps), "--warmup", str(args.warmup),
+                           "--reference-envs", str(args.reference_envs)]
+                if variant:
+                    command += ["--extra", variant]
+                result = subprocess.run(command, capture_output=True, text=True)
+                if result.returncode != 0:
+                    print(result.stderr, file=sys.stderr)
+                    return result.returncode
+                runs.append(json.loads(result.stdout.strip().splitlines()[-1]))
+            row = combine_runs(runs)
             rows.append(row)
-            print(f"B={batch} {row['variant']}: {row['agent_steps_per_s']:,.0f} agent-steps/s", file=sys.stderr)
+            print(f"B={batch} {row['variant']}: {row['agent_steps_per_s']:,.0f} agent-steps/s, "
+                  f"step/floor {row['step_over_floor']:.2f}x (runs: "
+                  f"{', '.join(f'{r:.2f}' for r in row['step_over_floor_runs'])})", file=sys.stderr)
     print(f"Machine: {machine_line()}")
     print(format_table(rows))
     if args.json:
@@ -166,10 +178,28 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def combine_runs(runs: list[dict]) -> dict:
+    """One row from repeated runs (fresh processes): the run with the median step/floor ratio.
+
+    The machine's speed drifts between runs, so each run's ratio pairs a step
+    time and a floor measured a few seconds apart; the row keeps the middle
+    run whole (its step, floor and ratio belong together) and lists every
+    run's ratio beside it.
+    """
+    ordered = sorted(runs, key=lambda run: run["step_over_floor"])
+    row = dict(ordered[len(ordered) // 2])  # the upper middle for an even count: no flattering
+    row["step_over_floor_runs"] = [run["step_over_floor"] for run in runs]
+    row["agent_steps_per_s_runs"] = [run["agent_steps_per_s"] for run in runs]
+    row["peak_rss_mb"] = max(run["peak_rss_mb"] for run in runs)
+    return row
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="batch sizes B")
     parser.add_argument("--agents", type=int, default=2, help="agents per environment U")
-    parser.add_argument("--steps", type=int, default=30, help="timed steps per size")
+    parser.add_argument("--steps", type=int, default=60, help="timed steps per size")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="fresh processes per size; the row is the run with the median step/floor ratio")
     parser.add_argument("--warmup", type=int, default=10, help="untimed steps first")
     parser.add_argument("--reference-envs", type=int, default=16, help="most environments the reference runs")
     parser.add_argument("--variant", action="append", help="also time a plugin variant (see piloc.bench.variants)")
