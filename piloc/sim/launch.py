@@ -8,8 +8,8 @@ the same state tensors on every step, so :class:`BoundKernel` fills a launch
 context with them once and, per call, sets only the arguments that change
 (the actions, the link mask, a flag).
 
-This uses three of Taichi's internal objects (the compiled kernel, its
-launch context and the program's launcher), which exist in the pinned
+This uses three of Taichi's internal objects (the kernel, its launch
+context and the program's compile-and-launch calls), which exist in the pinned
 taichi 1.7.4. Where they are missing, where the backend copies arrays in
 and out at each launch (Vulkan, or tensors on another device), or when
 ``PILOC_PLAIN_LAUNCH=1`` is set, it falls back to the public call path, so
@@ -66,7 +66,7 @@ class BoundKernel:
                 args[position] = value
             self._kernel(*args)
             return
-        program, compiled, context = self._bound
+        program, taichi_kernel, context = self._bound
         for position, value in zip(self._varying, values):
             if isinstance(value, torch.Tensor):
                 if not value.is_contiguous():
@@ -76,6 +76,10 @@ class BoundKernel:
                 )
             else:
                 context.set_arg_int((position,), int(value))
+        # The compiled code is looked up on every launch (about 2.5 us), as the
+        # public path does: Taichi's cache owns it, and a reference kept across
+        # launches was seen to dangle once many other kernels had compiled.
+        compiled = program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)
         program.launch_kernel(compiled, context)
 
 
@@ -86,7 +90,7 @@ def _signature(value):
 
 
 def _bind(kernel, args):
-    """(program, compiled kernel, filled launch context), or None where binding does not apply."""
+    """(program, Taichi kernel, filled launch context), or None where binding does not apply."""
     try:
         import taichi as ti
         from taichi.lang import impl
@@ -107,7 +111,7 @@ def _bind(kernel, args):
         key = primal.ensure_compiled(*args)
         taichi_kernel = primal.compiled_kernels[key]
         program = impl.get_runtime().prog
-        compiled = program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)
+        program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)  # compile now
         context = taichi_kernel.make_launch_context()
         for position, value in enumerate(args):
             if isinstance(value, torch.Tensor):
@@ -116,7 +120,7 @@ def _bind(kernel, args):
                 )
             else:
                 context.set_arg_int((position,), value)
-        return program, compiled, context
+        return program, taichi_kernel, context
     except (AttributeError, KeyError, TypeError, ImportError):
         # Another Taichi version: its internals differ, so use the public path.
         return None
