@@ -95,6 +95,7 @@ nav:
           - piloc.sim.simulator: reference/api/sim-simulator.md
           - piloc.sim.config: reference/api/sim-config.md
           - piloc.sim.hashing: reference/api/sim-hashing.md
+          - piloc.sim.launch: reference/api/sim-launch.md
           - piloc.maps: reference/api/maps.md
           - piloc.eval.metrics: reference/api/eval-metrics.md
           - piloc.eval.config: reference/api/eval-config.md

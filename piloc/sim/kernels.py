@@ -374,7 +374,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 grid[trail] = ti.u8(TRAIL_CODES[age])
             state[b * 4 * NN + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
         env_info[b, ENV_T] = t_next
-        # Deposit and clip; evaporation happens in sense_merge_observe (module doc).
+        # Deposit and clip; evaporation happens in the sensing phase (module doc).
         for i in ti.static(range(U)):
             row, col = agent_ints[b, i, AGENT_ROW], agent_ints[b, i, AGENT_COL]
             first, count = 1, 0
