@@ -332,3 +332,21 @@ def test_the_training_curve_is_drawn_from_metrics_csv(tmp_path):
     out = tmp_path / "curve.png"
     assert main(["train-curve", str(tmp_path), "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_env_state_round_trips_and_a_checkpoint_missing_a_tensor_is_refused():
+    env = PilocEnv(WORLD, MAPS, batch_size=2)
+    env.reset(seed=3)
+    for _ in range(5):
+        env.step(torch.zeros(2, WORLD.n_agents, dtype=torch.int32))
+    saved = mappo.env_state_dict(env)
+    assert "pheromone_cells" in saved["sim"] and "last_seen" in saved["sim"]
+    other = PilocEnv(WORLD, MAPS, batch_size=2)
+    other.reset(seed=9)
+    mappo.load_env_state_dict(other, saved)
+    for name, value in saved["sim"].items():
+        assert torch.equal(getattr(other.sim, name), value), name
+    # A checkpoint from before a state tensor existed cannot resume exactly: say so.
+    del saved["sim"]["pheromone_cells"]
+    with pytest.raises(ValueError, match=r"no environment tensor 'pheromone_cells'.*older piloc"):
+        mappo.load_env_state_dict(other, saved)
