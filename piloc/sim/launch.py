@@ -6,7 +6,7 @@ the argument record, which costs about 23 us per tensor on this project's
 2-core machine, against 20 us for the launch itself. The simulator passes
 the same state tensors on every step, so :class:`BoundKernel` fills a launch
 context with them once and, per call, sets only the arguments that change
-(the actions, the link mask, a flag).
+(the actions, the masks and the phase flags).
 
 This uses three of Taichi's internal objects (the kernel, its launch
 context and the program's compile-and-launch calls), which exist in the pinned
