@@ -64,6 +64,7 @@ import torch
 
 from piloc.plugin_api import FallbackPlanner
 from piloc.sim import kernels as K
+from piloc.sim.kernels import bytes1, ints1, ints2, ints3, ints4, shorts1  # the simulator's array types
 
 # Tasks of the one kernel.
 TASK_HYBRID, TASK_FRONTIER, TASK_QUERY = 0, 1, 2
@@ -93,12 +94,6 @@ GOAL_DISTANCE = 11  # last search: path length to GOAL, -1 unreachable
 PLAN_COLUMNS = 12
 KIND_FRONTIER, KIND_STALEST = 1, 2
 
-ints1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
-ints2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
-ints3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
-ints4 = ti.types.ndarray(dtype=ti.i32, ndim=4)
-bytes1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
-shorts1 = ti.types.ndarray(dtype=ti.i16, ndim=1)
 
 
 def saturation_age(config) -> int:
