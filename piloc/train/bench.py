@@ -61,11 +61,11 @@ def update_flops_per_sample(model, observation: dict, samples: int = 64) -> tupl
     from torch.utils.flop_counter import FlopCounterMode
 
     picked = {key: value[:samples] for key, value in observation.items()}
-    grid, pheromone, state = picked["grid"], picked.get("pheromone"), picked.get("state")
-    n = grid.shape[0] * grid.shape[1]
+    inputs = model.prepare(picked["grid"], picked.get("pheromone"), picked.get("state"))
+    n = picked["grid"].shape[0] * picked["grid"].shape[1]
     with FlopCounterMode(display=False) as forward:
-        logits = model.logits(grid, pheromone)
-        value = model.value(grid, pheromone, state)
+        logits = model.logits_of(inputs)
+        value = model.value_of(inputs)
     loss = F.log_softmax(logits, -1).mean() + value.square().mean()
     with FlopCounterMode(display=False) as backward:
         loss.backward()

@@ -21,7 +21,7 @@ class NetworkConfig:
     #: 4 turns a 60x60 map into 15x15 features; 1 means a 3x3 stride-1 first conv.
     patch: int = 4
     #: Output channels of the first and second convolution of each map encoder.
-    conv_channels: tuple[int, int] = (16, 32)
+    conv_channels: tuple[int, int] = (16, 48)
     #: Width of the FC layer applied along the channel axis of the conv features.
     mixed_channels: int = 32
     #: Width of the FC layer applied along the (transposed) position axis.

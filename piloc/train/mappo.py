@@ -511,10 +511,16 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     "window": None if "pheromone" not in obs else obs["pheromone"].shape[-1],
                     "pheromone_scale": world.pheromone_max, "config": dataclasses.asdict(cfg.network)}
 
-    # ---------------------------------------------------------------- rollout storage (uint8 maps)
+    # ---------------------------------------------------------------- rollout storage
+    # The network's prepared inputs (float patches, ActorCritic.prepare): cut
+    # once per step for the rollout's forward pass and read by every epoch.
     T = cfg.rollout_length
     keys = [key for key in ("grid", "pheromone", "state") if key in obs]
-    storage = {key: torch.zeros((T, *obs[key].shape), dtype=obs[key].dtype) for key in keys}
+
+    def network_inputs(source):
+        return model.prepare(source["grid"], source.get("pheromone"), source.get("state"))
+
+    storage = {key: torch.zeros((T, *value.shape), dtype=value.dtype) for key, value in network_inputs(obs).items()}
     actions = torch.zeros((T, B, U), dtype=torch.int64)
     logprobs, values, rewards = (torch.zeros((T, B, U)) for _ in range(3))
     dones = torch.zeros((T, B))
@@ -531,10 +537,6 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
     wall_start, row = time.perf_counter(), {}
 
-    def network_inputs(source, index=None):
-        picked = {key: (source[key] if index is None else source[key][index]) for key in keys}
-        return picked["grid"], picked.get("pheromone"), picked.get("state")
-
     try:
         while update < total_updates:
             update += 1
@@ -547,12 +549,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             # ============================================================ rollout
             for t in range(T):
                 tick = time.perf_counter()
-                for key in keys:
-                    storage[key][t].copy_(obs[key])
-                grid, pheromone, state = network_inputs(storage, t)
+                inputs = network_inputs(obs)
+                for key, value in inputs.items():
+                    storage[key][t].copy_(value)
                 with torch.no_grad():
-                    step_actions, step_logprob = sample_actions(model.logits(grid, pheromone), sampler)
-                    values[t] = value_norm.denormalize(model.value(grid, pheromone, state))
+                    step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
+                    values[t] = value_norm.denormalize(model.value_of(inputs))
                 actions[t], logprobs[t] = step_actions, step_logprob
                 tock = time.perf_counter()
                 obs, reward, terminated, truncated, info = env.step(step_actions)
@@ -569,7 +571,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                         tick = time.perf_counter()
                         last = {key: final["observation"][key][cut] for key in keys}
                         with torch.no_grad():
-                            tail = value_norm.denormalize(model.value(*network_inputs(last)))
+                            tail = value_norm.denormalize(model.value_of(network_inputs(last)))
                         rewards[t, ids[cut]] += cfg.gamma * tail
                         timers["rollout_forward"] += time.perf_counter() - tick
                     team_returns = final["episode_return"].sum(dim=1).tolist()
@@ -591,9 +593,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
 
             # ============================================================ advantages
             tick = time.perf_counter()
-            grid, pheromone, state = network_inputs(obs)
             with torch.no_grad():
-                next_value = value_norm.denormalize(model.value(grid, pheromone, state))
+                next_value = value_norm.denormalize(model.value_of(network_inputs(obs)))
             advantages = compute_gae(rewards, values, dones[:, :, None], next_value, cfg.gamma, cfg.gae_lambda)
             returns = advantages + values
             value_norm.update(returns)
@@ -603,7 +604,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             # ============================================================ update
             model.train()
             n_samples = T * B
-            flat = {key: storage[key].reshape(n_samples, *storage[key].shape[2:]) for key in keys}
+            flat = {key: value.reshape(n_samples, *value.shape[2:]) for key, value in storage.items()}
             flat_actions, flat_logprobs = actions.reshape(n_samples, U), logprobs.reshape(n_samples, U)
             flat_advantages = advantages.reshape(n_samples, U)
             flat_targets = value_norm.normalize(returns).reshape(n_samples, U)
@@ -613,12 +614,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             for epoch in range(cfg.epochs):
                 order = torch.randperm(n_samples, generator=sampler)
                 for batch in order.tensor_split(cfg.minibatches):
-                    grid, pheromone, state = network_inputs(flat, batch)
-                    log_probs = F.log_softmax(model.logits(grid, pheromone), dim=-1)
+                    inputs = {key: value[batch] for key, value in flat.items()}
+                    log_probs = F.log_softmax(model.logits_of(inputs), dim=-1)
                     new_logprob = log_probs.gather(-1, flat_actions[batch].unsqueeze(-1)).squeeze(-1)
                     entropy = -(log_probs.exp() * log_probs).sum(-1).mean()
                     pg_loss, ratio = policy_loss(new_logprob, flat_logprobs[batch], flat_advantages[batch], cfg.clip)
-                    v_loss = value_loss(model.value(grid, pheromone, state), flat_old_values[batch],
+                    v_loss = value_loss(model.value_of(inputs), flat_old_values[batch],
                                         flat_targets[batch], cfg.value_clip)
                     loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
                     _check_finite(update, f"epoch {epoch + 1}", {"policy_loss": pg_loss, "value_loss": v_loss,

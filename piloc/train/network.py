@@ -4,21 +4,29 @@ One actor and one critic, each shared by all agents. Shapes below use the
 defaults (:class:`~piloc.train.config.NetworkConfig`) on a 60x60 world, with
 ``M`` agent-samples and ``E`` environment-samples (``M = E * U``).
 
+The network reads *prepared inputs* (:meth:`ActorCritic.prepare`): float32
+patches cut from the uint8 maps once per sample, so that the first
+convolution is one matrix product. The trainer prepares each observation
+once in the rollout, for the rollout's own forward pass, and keeps the
+prepared tensors for every epoch of the update (``piloc.train.mappo``).
+
 Map encoder (one per input map; the paper's "convolutional module" then
 "feature extraction module")::
 
-    uint8 [M, 2, 60, 60]  map + position trail, scaled to [0, 1]
-    conv 4x4 stride 4 (patchify)            -> [M, 16, 15, 15]
-    max-pool 2x2 (ceil), ReLU               -> [M, 16,  8,  8]
-    conv 3x3 pad 1, ReLU                    -> [M, 32,  8,  8]
-    reshape to channels x positions         -> [M, 32, 64]
-    FC along positions (64 -> 16), ReLU     -> [M, 32, 16]
-    transpose, FC along channels (32 -> 32), ReLU -> [M, 16, 32] -> flatten 512
+    uint8 [M, 2, 60, 60]  map + position trail
+    -> patches float [M, 225, 2*4*4]        (prepare: 4x4 patches, stride 4)
+    conv 4x4 stride 4 as a matmul, ReLU     -> [M, 16, 15, 15]
+    conv 3x3 pad 1                          -> [M, 48, 15, 15]
+    max-pool 2x2 (ceil), ReLU               -> [M, 48,  8,  8]
+    reshape to positions x channels         -> [M, 64, 48]
+    FC along channels (48 -> 32), ReLU      -> [M, 64, 32]
+    transpose, FC along positions (64 -> 16), ReLU -> [M, 32, 16] -> flatten 512
 
-Pheromone encoder: the same with a 3x3 stride-1 first conv on the 11x11
-window (raw pheromone / P_max): [M, 1, 11, 11] -> conv 16 -> pool -> [M, 16, 6, 6]
--> conv 16 -> FC positions 36 -> 8 -> FC channels 16 -> 128 features. It is
-left out when the observation has no ``pheromone`` key (the "-ph" ablation).
+Pheromone encoder: the same on the 11x11 window (raw pheromone / P_max), its
+first conv a 3x3 stride-1 one: [M, 121, 9] patches -> 16 -> conv 16 ->
+pool [M, 16, 6, 6] -> FC channels 16 -> FC positions 36 -> 8 -> 128
+features. It is left out when the observation has no ``pheromone`` key (the
+"-ph" ablation).
 
 Actor (integration module = channel concatenation, then the output layer)::
 
@@ -28,34 +36,47 @@ Actor (integration module = channel concatenation, then the output layer)::
 Critic, by ``critic_input``:
 
 * ``"state"`` (CTDE, the default): the global state uint8 [E, 4, 60, 60]
-  through a map encoder's conv layers once per *environment*
-  (-> [E, 32, 8, 8]); each agent then adds a learned vector at its own cell
-  of that 8x8 grid and runs the two FC layers itself, so per-agent rewards
-  get per-agent values while the costly convs are shared by the agents of
-  one environment. -> 512 features.
+  through a map encoder's convs once per *environment* (-> [E, 64, 48]);
+  each agent then adds a learned vector at its own cell of the 8x8 grid and
+  runs the two FC layers itself, so per-agent rewards get per-agent values
+  while the costly convs are shared by the agents of one environment.
+  -> 512 features.
 * ``"local"`` (IPPO): the agent's own observation through its own encoders
   (separate weights from the actor's) -> 1152 features; ``state`` is never read.
 * ``"state+local"``: both, concatenated (1664 features).
 
 then FC -> 128, ReLU, FC 128 -> 1 value per agent.
 
-The paper's feature extraction module says "reshaped, FC, transposed, FC
-along the new axis"; here the natural reshape of a conv output,
-channels x positions, gets the first FC along positions and the second
-along channels.
+The paper's feature extraction module: the conv features "are reshaped and
+passed through a fully connected (FC) layer, which integrates and transforms
+the channel-wise features ..., then transposed ... and further processed by
+another FC layer along the new axis". Here the first FC runs along the
+channels, the second along the positions.
 
-Why this layout (measured with 2 torch threads on the project's CPU): a
-conv stack at full 60x60 resolution costs about 10x more than this whole
-encoder. The 4x4 stride-4 "patchify" conv reads the maps in plain NCHW
-memory (transposing a 2-4 channel map costs more than the conv); its
-output goes to channels-last memory, where oneDNN's max-pool and 3x3 conv
-are several times faster than in NCHW; a 4-channel input runs as two
-2-channel convs (oneDNN's 4-channel NCHW kernel is about 5x slower); the
-FC layers read the channels-last features without any copy. Forward FLOPs
-per agent-sample (:func:`flops_per_sample`): about 2.35 M for the actor and
-0.76 M for the critic, whose convs are shared by the U agents of an
-environment; about 8.6 MFLOP forward and backward together.
-``python -m piloc.train.bench`` measures the rates.
+Why this layout (measured with 2 torch threads on the project's CPU, where a
+2048x2048 float32 matmul runs at about 230 GFLOP/s and memory moves at
+about 20 GB/s):
+
+* A conv stack at full 60x60 resolution costs about 10x more than this
+  whole encoder; the 4x4 stride-4 first conv brings the maps to 15x15.
+* Its patches do not overlap, so cutting them is one strided copy, which
+  also turns the uint8 codes into floats; the conv is then a matmul whose
+  output is already channels-last, the memory format in which oneDNN's
+  3x3 conv and the max-pool are fast. No layout copy is left in the
+  forward pass, and the update reads the prepared patches instead of
+  converting the maps again in every epoch.
+* The 3x3 conv runs *before* the pooling, at 15x15: it is the one layer
+  that reaches half the matmul rate, so most of the network's FLOPs are
+  spent there, while the pooling, ReLUs and small FC layers, bound by
+  memory, stay a small part of the time.
+
+Forward FLOPs per agent-sample (:func:`flops_per_sample`): about 8.1 M for
+the actor and 2.2 M for the critic, whose convs are shared by the U agents
+of an environment; about 30 MFLOP forward and backward together. The 48
+channels of the 3x3 conv (rather than 32) are where extra width costs the
+least: measured, they raise the update's rate from about 30% to about 38% of
+the matmul rate for 40% more FLOPs.
+``piloc bench train`` measures the rates.
 """
 
 from __future__ import annotations
@@ -70,6 +91,39 @@ from piloc.train.config import NetworkConfig
 
 N_ACTIONS = 4
 
+#: Grid channels in the order the prepared ``maps`` patches hold them:
+#: obstacle map, position trail, exploration map. The obstacle encoder reads
+#: the first two, the exploration encoder the last two, each a contiguous
+#: column range of the same tensor.
+PATCH_CHANNEL_ORDER = (0, 2, 1)
+
+
+class _TransposeCopy(torch.autograd.Function):
+    """``x.transpose(1, 2).contiguous()`` whose gradient comes back contiguous too.
+
+    With a plain transpose the gradient of the layer before would arrive as a
+    strided view, and its ReLU and FC backward passes would each copy it.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        return x.transpose(1, 2).contiguous()
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        return grad.transpose(1, 2).contiguous()
+
+
+def _linear_relu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``relu(x @ weight.T + bias)`` over the last axis of ``x`` [..., in] -> [..., out].
+
+    The matmul runs on a 2-D view and the ReLU in place on its result: an
+    in-place op on the 3-D view ``F.linear`` returns would make autograd copy
+    the whole tensor back in the backward pass.
+    """
+    lead = x.shape[:-1]
+    return F.linear(x.reshape(-1, x.shape[-1]), weight, bias).relu_().view(*lead, -1)
+
 
 def _init(layer: nn.Module, gain: float = math.sqrt(2.0)) -> nn.Module:
     """Orthogonal weights and zero biases (CleanRL's layer_init)."""
@@ -78,20 +132,65 @@ def _init(layer: nn.Module, gain: float = math.sqrt(2.0)) -> nn.Module:
     return layer
 
 
-def to_channels_last(x: torch.Tensor) -> torch.Tensor:
-    return x.contiguous(memory_format=torch.channels_last)
+def first_conv_shape(size: int, patch: int) -> tuple[int, int]:
+    """(kernel side, output side) of a map encoder's first conv on a ``size`` x ``size`` map.
+
+    ``patch > 1``: a ``patch`` x ``patch`` kernel with the same stride (the
+    cells past the last whole patch are not read, as with ``nn.Conv2d``).
+    ``patch == 1``: a 3x3 kernel, stride 1, padding 1.
+    """
+    if patch == 1:
+        return 3, size
+    if size < patch:
+        raise ValueError(f"a {size}x{size} map is smaller than the {patch}x{patch} patch (train.network.patch)")
+    return patch, size // patch
+
+
+def cut_patches(maps: torch.Tensor, patch: int) -> torch.Tensor:
+    """The first conv's input patches: ``maps`` [..., C, S, S] -> float32 [..., Q, C * k * k].
+
+    Args:
+        maps: uint8 or float maps in raw units (leading dims are kept).
+        patch: ``train.network.patch``; see :func:`first_conv_shape` for the
+            kernel it stands for.
+    Returns:
+        ``Q`` = positions of the conv output (row-major), each row the
+        ``C x k x k`` values it reads, channel-major: the column order of
+        ``nn.Conv2d(...).weight.reshape(out, -1)``.
+    """
+    *lead, channels, size, _ = maps.shape
+    kernel, side = first_conv_shape(size, patch)
+    if patch == 1:
+        flat = maps.reshape(-1, channels, size, size).float()
+        columns = F.unfold(flat, kernel, padding=1)                                     # [K, C*9, S*S]
+        return columns.transpose(1, 2).reshape(*lead, side * side, channels * kernel * kernel).contiguous()
+    cropped = maps[..., :side * patch, :side * patch]
+    blocks = cropped.reshape(*lead, channels, side, patch, side, patch)
+    order = list(range(len(lead)))
+    c, r, i, q, j = (len(lead) + k for k in range(5))
+    # One strided copy cuts the patches and turns the codes into floats.
+    out = torch.empty((*lead, side, side, channels, patch, patch), dtype=torch.float32, device=maps.device)
+    out.copy_(blocks.permute(*order, r, q, c, i, j))
+    return out.reshape(*lead, side * side, channels * patch * patch)
+
+
+def window_patches(window: torch.Tensor) -> torch.Tensor:
+    """3x3 patches (padding 1) of pheromone windows: float [..., l, l] -> float32 [..., l*l, 9]."""
+    return cut_patches(window.unsqueeze(-3), 1)
 
 
 class MapEncoder(nn.Module):
-    """Convs and pooling, then an FC along positions and an FC along channels.
+    """First conv (a matmul on prepared patches), 3x3 conv, max-pool; FC along channels, FC along positions.
 
     Args:
         in_channels: channels of the input map.
         size: side of the (square) input.
-        patch: first conv kernel and stride; 1 means a 3x3 stride-1 conv.
+        patch: first conv kernel and stride; 1 means a 3x3 stride-1 conv
+            (:func:`first_conv_shape`).
         channels: output channels of the two convs.
         mixed_channels, mixed_positions: widths of the two FC layers.
-        input_scale: multiplies the raw input (1/255 for uint8 maps, 1/P_max for pheromone).
+        input_scale: multiplies the raw input (1/255 for uint8 maps, 1/P_max
+            for pheromone); folded into the first conv's weights.
     """
 
     def __init__(self, in_channels: int, size: int, patch: int, channels: tuple[int, int],
@@ -99,84 +198,54 @@ class MapEncoder(nn.Module):
         super().__init__()
         self.input_scale = float(input_scale)
         c1, c2 = channels
-        if patch > 1:
-            if size < patch:
-                raise ValueError(f"a {size}x{size} map is smaller than the {patch}x{patch} patch (train.network.patch)")
-            first = nn.Conv2d(in_channels, c1, kernel_size=patch, stride=patch)
-            side = size // patch
-        else:
-            first = nn.Conv2d(in_channels, c1, kernel_size=3, padding=1)
-            side = size
-        side = -(-side // 2)  # max-pool 2x2, ceil mode
-        self.first = _init(first)
-        # ReLU after the pooling: max-pool and ReLU commute, and the ReLU then
-        # touches a quarter of the values.
-        self.rest = nn.Sequential(
-            nn.MaxPool2d(2, ceil_mode=True), nn.ReLU(inplace=True),
-            _init(nn.Conv2d(c1, c2, kernel_size=3, padding=1)), nn.ReLU(inplace=True),
-        )
-        self.side = side
+        kernel, self.side = first_conv_shape(size, patch)
+        self.in_features = in_channels * kernel * kernel
+        # Weight [c1, C*k*k], columns in cut_patches' order.
+        self.first = _init(nn.Linear(self.in_features, c1))
+        self.second = _init(nn.Conv2d(c1, c2, kernel_size=3, padding=1))
+        self.pooled_side = -(-self.side // 2)  # max-pool 2x2, ceil mode
+        self.positions = self.pooled_side * self.pooled_side
         self.conv_channels = c2
         self.mix_channels = _init(nn.Linear(c2, mixed_channels))
-        self.mix_positions = _init(nn.Linear(side * side, mixed_positions))
+        self.mix_positions = _init(nn.Linear(self.positions, mixed_positions))
         self.out_features = mixed_channels * mixed_positions
 
-    def conv(self, channels: list[torch.Tensor]) -> torch.Tensor:
-        """The convs and pooling: ``in_channels`` maps [K, S, S] -> float [K, c2, side, side].
+    def conv(self, patches: torch.Tensor) -> torch.Tensor:
+        """The convs and pooling: float [K, Q, in_features] -> float [K, P, c2], P = pooled positions.
 
         Args:
-            channels: the input maps in raw units (uint8 codes or float), views
-                are fine; ``input_scale`` (1/255 for maps) is folded into the
-                first conv's weights, so each map is converted to float once.
-        Returns:
-            features in channels-last memory.
-
-        The input stays in plain (NCHW) memory: transposing a 2-4 channel map
-        costs more than the first conv. The smaller output is made
-        channels-last, where the CPU max-pool and convs are several times
-        faster. Inputs run through the first conv two channels at a time and
-        the results add up (the same function): oneDNN's NCHW kernel is about
-        5x slower, forward and backward, for 4 input channels than for 2.
+            patches: from :func:`cut_patches`; may be a column slice of a wider
+                tensor (rows need not be contiguous).
         """
-        conv, out = self.first, None
-        for start in range(0, len(channels), 2):
-            pair = channels[start:start + 2]
-            x = torch.empty((pair[0].shape[0], len(pair), *pair[0].shape[-2:]), dtype=torch.float32,
-                            device=pair[0].device)
-            for j, channel in enumerate(pair):
-                x[:, j].copy_(channel)
-            weight = conv.weight[:, start:start + len(pair)] * self.input_scale
-            part = F.conv2d(x, weight, conv.bias if start == 0 else None, conv.stride, conv.padding)
-            out = part if out is None else out + part
-        return self.rest(to_channels_last(out))
-
-    def positions(self, features: torch.Tensor) -> torch.Tensor:
-        """float [K, C, side, side] (channels-last memory) -> [K, P, C], P = side * side; a view."""
-        return features.permute(0, 2, 3, 1).reshape(features.shape[0], self.side * self.side, -1)
+        k = patches.shape[0]
+        x = _linear_relu(patches, self.first.weight * self.input_scale, self.first.bias)  # [K, Q, c1]
+        # [K, side, side, c1] viewed as NCHW is channels-last memory: no copy.
+        x = x.view(k, self.side, self.side, -1).permute(0, 3, 1, 2)
+        x = F.max_pool2d(self.second(x), 2, ceil_mode=True).relu_()                     # [K, c2, p, p]
+        return x.permute(0, 2, 3, 1).reshape(k, self.positions, -1)
 
     def mix(self, x: torch.Tensor) -> torch.Tensor:
-        """float [K, P, C] (from :meth:`positions`) -> float [K, out_features].
+        """float [K, P, C] (from :meth:`conv`) -> float [K, out_features].
 
-        Read as ``[K, C, P]``, the first FC runs along the positions,
-        P -> mixed_positions, for every channel; the result, transposed to
-        ``[K, mixed_positions, C]``, goes through the second FC along the
-        channels. Channels-last memory already holds ``[K, P, C]``, so the
-        first FC is ``W_pos @ x`` per sample and the transpose is free: the
-        forward pass copies nothing.
+        The first FC mixes the channels at every position (one matmul on the
+        channels-last features); the transposed result [K, C', P] goes
+        through the second FC along the positions.
         """
-        weight, bias = self.mix_positions.weight, self.mix_positions.bias
-        x = F.relu(torch.matmul(weight, x) + bias[:, None])                             # [K, Q, C]
-        x = F.relu(self.mix_channels(x))                                                # [K, Q, C']
+        # One copy for the transpose each way: every other op, forward and
+        # backward, then reads contiguous memory.
+        x = _linear_relu(x, self.mix_channels.weight, self.mix_channels.bias)           # [K, P, C']
+        x = _linear_relu(_TransposeCopy.apply(x), self.mix_positions.weight, self.mix_positions.bias)  # [K, C', P']
         return x.reshape(x.shape[0], -1)
 
-    def forward(self, channels: list[torch.Tensor]) -> torch.Tensor:
-        return self.mix(self.positions(self.conv(channels)))
+    def forward(self, patches: torch.Tensor) -> torch.Tensor:
+        return self.mix(self.conv(patches))
 
 
 class LocalEncoder(nn.Module):
     """An agent's own observation -> features: M_o and M_e (each with the trail), O_ph.
 
-    Input: ``grid`` uint8 [M, 3, N, N], ``pheromone`` float32 [M, l, l] or None.
+    Input: prepared ``maps`` float [M, Q, 3*k*k] and ``pheromone`` float
+    [M, l*l, 9] or None (:meth:`ActorCritic.prepare`).
     Output: float32 [M, out_features].
     """
 
@@ -185,6 +254,7 @@ class LocalEncoder(nn.Module):
         args = (cfg.patch, tuple(cfg.conv_channels), cfg.mixed_channels, cfg.mixed_positions)
         self.obstacles = MapEncoder(2, size, *args)
         self.exploration = MapEncoder(2, size, *args)
+        self.channel_width = self.obstacles.in_features // 2
         self.out_features = 2 * self.obstacles.out_features
         self.pheromone = None
         if window is not None:
@@ -193,14 +263,14 @@ class LocalEncoder(nn.Module):
                                         input_scale=1.0 / pheromone_scale)
             self.out_features += self.pheromone.out_features
 
-    def forward(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
-        obstacles, exploration, trail = grid.unbind(1)
-        parts = [self.obstacles([obstacles, trail]), self.exploration([exploration, trail])]
+    def forward(self, maps: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
+        width = self.channel_width
+        parts = [self.obstacles(maps[..., :2 * width]), self.exploration(maps[..., width:])]
         if self.pheromone is not None:
             if pheromone is None:
                 raise ValueError("this network has a pheromone encoder but the observation has no 'pheromone'; "
                                  "build it for the observation it will see (ActorCritic.for_observation)")
-            parts.append(self.pheromone([pheromone]))
+            parts.append(self.pheromone(pheromone))
         return torch.cat(parts, dim=1)
 
 
@@ -208,23 +278,30 @@ def _head(in_features: int, hidden: int, out: int, out_gain: float) -> nn.Sequen
     return nn.Sequential(_init(nn.Linear(in_features, hidden)), nn.ReLU(), _init(nn.Linear(hidden, out), out_gain))
 
 
+def _agents_flat(x: torch.Tensor | None) -> torch.Tensor | None:
+    """[E, U, ...] -> [E*U, ...] (a view)."""
+    return None if x is None else x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
+
+
 class Actor(nn.Module):
-    """pi(a | o): ``grid`` uint8 [M, 3, N, N], ``pheromone`` [M, l, l] or None -> logits float32 [M, 4]."""
+    """pi(a | o): prepared ``maps`` [M, Q, 3*k*k], ``pheromone`` [M, l*l, 9] or None -> logits float32 [M, 4]."""
 
     def __init__(self, size: int, window: int | None, pheromone_scale: float, cfg: NetworkConfig):
         super().__init__()
         self.encoder = LocalEncoder(size, window, pheromone_scale, cfg)
         self.head = _head(self.encoder.out_features, cfg.hidden, N_ACTIONS, 0.01)
 
-    def forward(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
-        return self.head(self.encoder(grid, pheromone))
+    def forward(self, maps: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
+        return self.head(self.encoder(maps, pheromone))
 
 
 class Critic(nn.Module):
-    """V: per-environment inputs -> one value per agent.
+    """V: prepared per-environment inputs -> one value per agent.
 
-    Input: ``grid`` uint8 [E, U, 3, N, N], ``pheromone`` [E, U, l, l] or None,
-    ``state`` uint8 [E, 4, N, N] (ignored when critic_input is "local").
+    Input (:meth:`ActorCritic.prepare`): ``maps`` [E, U, Q, 3*k*k] and
+    ``pheromone`` [E, U, l*l, 9] or None (read when critic_input has
+    "local"); ``state`` [E, Q, 4*k*k] and ``cell`` int64 [E, U] (read when
+    it has "state").
     Output: float32 [E, U] (in the value normaliser's units).
     """
 
@@ -233,43 +310,54 @@ class Critic(nn.Module):
         self.critic_input = cfg.critic_input
         features = 0
         self.state_encoder = self.local_encoder = None
-        if cfg.critic_input in ("state", "state+local"):
+        if self.reads_state:
             self.state_encoder = MapEncoder(4, size, cfg.patch, tuple(cfg.conv_channels), cfg.mixed_channels,
                                             cfg.mixed_positions)
             features += self.state_encoder.out_features
             # Which agent a value is for: a learned vector added to the state
-            # features at the agent's own cell of the side x side feature grid.
+            # features at the agent's own cell of the pooled feature grid.
             self.agent_embedding = nn.Parameter(torch.ones(cfg.conv_channels[1]))
-            self.cell_size = -(-size // self.state_encoder.side)
+            self.cell_size = -(-size // self.state_encoder.pooled_side)
         if cfg.critic_input in ("local", "state+local"):
             self.local_encoder = LocalEncoder(size, window, pheromone_scale, cfg)
             features += self.local_encoder.out_features
         self.head = _head(features, cfg.hidden, 1, 1.0)
 
-    def feature_cell(self, grid: torch.Tensor) -> torch.Tensor:
-        """int64 [E*U]: each agent's cell (trail code 255) on the state encoder's feature grid."""
-        n = grid.shape[-1]
-        trail = grid[:, :, 2].reshape(-1, n * n)
-        cell = trail.argmax(dim=1)  # 255, the agent's cell now, is the largest trail code
-        rows, cols = cell // n // self.cell_size, cell % n // self.cell_size
-        return rows * self.state_encoder.side + cols
+    @property
+    def reads_state(self) -> bool:
+        return self.critic_input in ("state", "state+local")
 
-    def forward(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None) -> torch.Tensor:
-        e, u = grid.shape[:2]
+    def feature_cell(self, grid: torch.Tensor) -> torch.Tensor:
+        """int64 [E, U]: each agent's cell (trail code 255) on the state encoder's pooled grid.
+
+        Args:
+            grid: uint8 [E, U, 3, N, N] observation grids.
+        """
+        e, u, _, n, _ = grid.shape
+        trail = grid[:, :, 2].reshape(e, u, n * n)
+        cell = trail.argmax(dim=2)  # 255, the agent's cell now, is the largest trail code
+        rows, cols = cell // n // self.cell_size, cell % n // self.cell_size
+        return rows * self.state_encoder.pooled_side + cols
+
+    def forward(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        maps = inputs.get("maps")
+        e, u = inputs["cell"].shape if self.reads_state else maps.shape[:2]
         parts = []
         if self.state_encoder is not None:
+            state = inputs.get("state")
             if state is None:
                 raise ValueError(f"critic_input={self.critic_input!r} reads the global state, but state is None")
             encoder = self.state_encoder
-            shared = encoder.positions(encoder.conv(list(state.unbind(1))))                 # [E, P, C]
-            per_agent = shared.repeat_interleave(u, dim=0)                                  # [E*U, P, C]
+            shared = encoder.conv(state)                                                # [E, P, C]
+            per_agent = shared.repeat_interleave(u, dim=0)                              # [E*U, P, C]
             samples = torch.arange(per_agent.shape[0], device=per_agent.device)
-            per_agent.index_put_((samples, self.feature_cell(grid)),
-                                 self.agent_embedding.expand(per_agent.shape[0], -1), accumulate=True)
+            # Out of place: the in-place form on repeat_interleave's result (a
+            # view) would make autograd copy the whole tensor back.
+            per_agent = per_agent.index_put((samples, inputs["cell"].reshape(-1)),
+                                            self.agent_embedding.expand(per_agent.shape[0], -1), accumulate=True)
             parts.append(encoder.mix(per_agent))
         if self.local_encoder is not None:
-            flat_pheromone = None if pheromone is None else pheromone.reshape(e * u, *pheromone.shape[2:])
-            parts.append(self.local_encoder(grid.reshape(e * u, *grid.shape[2:]), flat_pheromone))
+            parts.append(self.local_encoder(_agents_flat(maps), _agents_flat(inputs.get("pheromone"))))
         return self.head(torch.cat(parts, dim=1)).reshape(e, u)
 
 
@@ -281,6 +369,11 @@ class ActorCritic(nn.Module):
         window: pheromone window side ``l``, or None when the observation has no pheromone.
         pheromone_scale: divides the raw pheromone (P_max, ``world.pheromone_max``).
         cfg: widths and ``critic_input``.
+
+    Two ways in: :meth:`logits` and :meth:`value` take env observations;
+    :meth:`prepare` cuts an observation's patches once, and
+    :meth:`logits_of` and :meth:`value_of` read them (the trainer's way:
+    each sample is prepared once and read by every epoch).
     """
 
     def __init__(self, grid_shape: tuple[int, int, int], window: int | None, pheromone_scale: float,
@@ -300,15 +393,48 @@ class ActorCritic(nn.Module):
         window = None if pheromone is None else pheromone.shape[-1]
         return cls(tuple(observation["grid"].shape[-3:]), window, pheromone_scale, cfg)
 
+    def prepare(self, grid: torch.Tensor, pheromone: torch.Tensor | None = None,
+                state: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The network's inputs for an observation, each sample's patches cut once.
+
+        Args:
+            grid: uint8 [E, U, 3, N, N]; pheromone: float32 [E, U, l, l] or None;
+            state: uint8 [E, 4, N, N], or None to prepare only what the actor
+                (and a "local" critic) reads.
+        Returns:
+            ``maps`` float32 [E, U, Q, 3*k*k] (channels in
+            :data:`PATCH_CHANNEL_ORDER`), ``pheromone`` float32 [E, U, l*l, 9]
+            when given; with a state and a critic that reads it, ``state``
+            float32 [E, Q, 4*k*k] and ``cell`` int64 [E, U]. Every tensor has
+            the environment-sample axis first, so a batch of them can be
+            stored and indexed together.
+        """
+        patch = self.cfg.patch
+        inputs = {"maps": cut_patches(grid[:, :, PATCH_CHANNEL_ORDER], patch)}
+        if pheromone is not None:
+            inputs["pheromone"] = window_patches(pheromone)
+        if state is not None and self.critic.reads_state:
+            inputs["state"] = cut_patches(state, patch)
+            inputs["cell"] = self.critic.feature_cell(grid)
+        return inputs
+
+    def logits_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Actor logits float32 [E, U, 4] from :meth:`prepare`'s inputs."""
+        maps = inputs["maps"]
+        e, u = maps.shape[:2]
+        return self.actor(_agents_flat(maps), _agents_flat(inputs.get("pheromone"))).reshape(e, u, N_ACTIONS)
+
+    def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Critic values float32 [E, U] (normalised units) from :meth:`prepare`'s inputs."""
+        return self.critic(inputs)
+
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
         """Actor logits float32 [E, U, 4] for ``grid`` [E, U, 3, N, N], ``pheromone`` [E, U, l, l]."""
-        e, u = grid.shape[:2]
-        flat_pheromone = None if pheromone is None else pheromone.reshape(e * u, *pheromone.shape[2:])
-        return self.actor(grid.reshape(e * u, *grid.shape[2:]), flat_pheromone).reshape(e, u, N_ACTIONS)
+        return self.logits_of(self.prepare(grid, pheromone))
 
     def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None) -> torch.Tensor:
-        """Critic values float32 [E, U] (normalised units)."""
-        return self.critic(grid, pheromone, state)
+        """Critic values float32 [E, U] (normalised units) for an observation."""
+        return self.value_of(self.prepare(grid, pheromone, state))
 
 
 def flops_per_sample(model: ActorCritic, observation: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -321,12 +447,12 @@ def flops_per_sample(model: ActorCritic, observation: dict[str, torch.Tensor]) -
     """
     from torch.utils.flop_counter import FlopCounterMode
 
-    grid, pheromone, state = observation["grid"], observation.get("pheromone"), observation["state"]
+    grid = observation["grid"]
+    inputs = model.prepare(grid, observation.get("pheromone"), observation.get("state"))
     samples = grid.shape[0] * grid.shape[1]
     counts = {}
     with torch.no_grad():
-        for name, run in (("actor", lambda: model.logits(grid, pheromone)),
-                          ("critic", lambda: model.value(grid, pheromone, state))):
+        for name, run in (("actor", lambda: model.logits_of(inputs)), ("critic", lambda: model.value_of(inputs))):
             with FlopCounterMode(display=False) as counter:
                 run()
             counts[name] = counter.get_total_flops() / samples
