@@ -76,9 +76,11 @@ def test_kernels_match_reference_when_planes_do_not_split_into_words():
     assert episodes_ended >= 3
 
 
-def roll_both(config: WorldConfig, grids: np.ndarray, batch: int, seed: int, steps: int) -> tuple[int, int]:
+def roll_both(config: WorldConfig, grids: np.ndarray, batch: int, seed: int, steps: int,
+              on_step=None) -> tuple[int, int]:
     """Step the kernels and the reference side by side, checking everything at every step.
 
+    ``on_step(env)``, if given, runs after each step's checks.
     Returns the number of episodes that ended and the longest episode step reached.
     """
     env = PilocEnv(config, grids, batch_size=batch)
@@ -100,7 +102,30 @@ def roll_both(config: WorldConfig, grids: np.ndarray, batch: int, seed: int, ste
         assert_same_world(env, ref, when)
         episodes_ended += int((out["terminated"] | out["truncated"]).sum())
         longest = max(longest, int(ref.t.max()))
+        if on_step is not None:
+            on_step(env)
     return episodes_ended, longest
+
+
+def test_kernels_match_reference_when_every_agent_always_hears_every_other():
+    # Agents always in range: after each exchange all maps are the same, and the
+    # next exchange visits only the cells around the agents (kernels.ENV_SYNCED).
+    from piloc.sim import kernels
+
+    maps = load_dungeon("test").subset(range(40))
+    config = WorldConfig(n_agents=3, n_targets=6, comm_range=200.0, max_steps=60)
+    checked = []
+
+    def all_maps_the_same(env):
+        sim = env.sim
+        assert sim.env_info[:, kernels.ENV_SYNCED].tolist() == [1, 1, 1]
+        for agent in range(1, config.n_agents):
+            assert torch.equal(sim.known[:, agent], sim.known[:, 0])
+            assert torch.equal(sim.last_seen[:, agent], sim.last_seen[:, 0])
+        checked.append(True)
+
+    episodes_ended, _ = roll_both(config, maps.grids, batch=3, seed=11, steps=130, on_step=all_maps_the_same)
+    assert len(checked) == 130 and episodes_ended >= 3
 
 
 def test_reference_explicit_map_ids_match():

@@ -49,8 +49,9 @@ Here the same phases are arranged for speed:
 
 Packed layouts:
 
-* ``env_info`` int32 [B, 5]: map id, env seed (uint32 bits), episode, t,
-  targets found this step.
+* ``env_info`` int32 [B, 6]: map id, env seed (uint32 bits), episode, t,
+  targets found this step, and 1 while all agents' maps are the same (set
+  by a reset and by an exchange in which every agent hears every other).
 * ``agent_ints`` int32 [B, U, 5]: row, col, collided, newly revealed, targets found.
 * ``agent_floats`` float32 [B, U, 3]: re-exploration sum, pheromone window
   sum now, one step earlier.
@@ -72,7 +73,7 @@ import taichi as ti
 from piloc.sim import hashing
 
 # Column indices of the packed layouts.
-ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW = range(5)
+ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW, ENV_SYNCED = range(6)
 AGENT_ROW, AGENT_COL, AGENT_COLLIDED, AGENT_REVEALED, AGENT_FOUND = range(5)
 AGENT_REEXPLORE, AGENT_PHEROMONE, AGENT_PHEROMONE_BEFORE = range(3)
 TARGET_ROW, TARGET_COL, TARGET_FOUND = range(3)
@@ -259,6 +260,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 env_info[b, ENV_MAP] = m
                 env_info[b, ENV_T] = 0
                 env_info[b, ENV_FOUND_NOW] = 0
+                env_info[b, ENV_SYNCED] = 1  # blank maps are all the same
                 pheromone_cells[b, 0] = 0
                 count = free_cells[m, 0]
                 # Agents then targets on distinct free cells: a hashed pick,
@@ -516,52 +518,89 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         age_plane(m, seeable_cells, seeable_words, state_words, state, b * 4 * NN + NN)
 
     @ti.func
-    def merge_observe_env(b, links: ti.template(), env_info: ti.template(), seeable_cells: ti.template(),
-                          known: ti.template(), last_seen: ti.template(), grid: ti.template(), state: ti.template()):
+    def merge_cell(b, cell, t, link, any_link, known: ti.template(), last_seen: ti.template(),
+                   grid: ti.template(), state: ti.template()):
+        """The map exchange at one cell: each agent takes the max of the known levels and
+        last-seen steps of the agents it hears (and, with a general mark table, every mark
+        is rewritten)."""
+        cell_seen = ti.Vector.zero(ti.i32, U)
+        for i in ti.static(range(U)):
+            cell_seen[i] = ti.i32(last_seen[(b * U + i) * NN + cell])
+        merged_seen = cell_seen
+        if any_link:
+            # Each agent merges the *pre-exchange* maps of the agents it hears,
+            # so read everything before writing anything.
+            cell_known = ti.Vector.zero(ti.i32, U)
+            for i in ti.static(range(U)):
+                cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
+            for i in ti.static(range(U)):
+                merged_known = cell_known[i]
+                for j in ti.static(range(U)):
+                    if ti.static(i != j):
+                        if link[i, j]:
+                            merged_known = ti.max(merged_known, cell_known[j])
+                            merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
+                if merged_known != cell_known[i]:
+                    known[(b * U + i) * NN + cell] = ti.u8(merged_known)
+                    grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
+                if merged_seen[i] != cell_seen[i]:
+                    last_seen[(b * U + i) * NN + cell] = ti.cast(merged_seen[i], ti.i16)
+                    if ti.static(MARKS_ARE_AGES):
+                        grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
+        if ti.static(not MARKS_ARE_AGES):
+            union_seen = -1
+            for i in ti.static(range(U)):
+                grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
+                union_seen = ti.max(union_seen, merged_seen[i])
+            state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
+
+    # Cells in the squares around the agents that sensing may have changed this step.
+    VIEW_SQUARE = (2 * REACH + 1) ** 2
+
+    @ti.func
+    def merge_observe_env(b, links: ti.template(), agent_ints: ti.template(), env_info: ti.template(),
+                          seeable_cells: ti.template(), known: ti.template(), last_seen: ti.template(),
+                          grid: ti.template(), state: ti.template()):
         """Map exchange over ``links`` over the map's seeable cells; with a general
-        mark table, also every time mark (with the default one they are aged in place)."""
+        mark table, also every time mark (with the default one they are aged in place).
+
+        When every agent hears every other, all of them end the exchange with the
+        same maps (``ENV_SYNCED``). If that held after the last exchange too, their
+        maps can differ now only where this step's sensing wrote, inside the view
+        squares around the agents, so the exchange visits only those cells: the
+        same result as the full pass, which is idempotent and a no-op elsewhere.
+        """
         t = env_info[b, ENV_T]
         m = env_info[b, ENV_MAP]
         link = ti.Matrix.zero(ti.i32, U, U)
-        any_link = 0
+        any_link, complete = 0, 1
         for i in ti.static(range(U)):
             for j in ti.static(range(U)):
                 if ti.static(i != j):
                     link[i, j] = ti.select(links[b, i, j] != 0, 1, 0)
                     any_link |= link[i, j]
+                    complete &= link[i, j]
         if any_link or ti.static(not MARKS_ARE_AGES):
-            for n in range(1, 1 + seeable_cells[m, 0]):
-                cell = seeable_cells[m, n]
-                cell_seen = ti.Vector.zero(ti.i32, U)
+            seeable = seeable_cells[m, 0]
+            only_views = 0
+            if ti.static(MARKS_ARE_AGES):
+                if complete and env_info[b, ENV_SYNCED] != 0 and U * VIEW_SQUARE < seeable:
+                    only_views = 1
+            if only_views:
                 for i in ti.static(range(U)):
-                    cell_seen[i] = ti.i32(last_seen[(b * U + i) * NN + cell])
-                merged_seen = cell_seen
-                if any_link:
-                    # Each agent merges the *pre-exchange* maps of the agents it hears,
-                    # so read everything before writing anything.
-                    cell_known = ti.Vector.zero(ti.i32, U)
-                    for i in ti.static(range(U)):
-                        cell_known[i] = ti.i32(known[(b * U + i) * NN + cell])
-                    for i in ti.static(range(U)):
-                        merged_known = cell_known[i]
-                        for j in ti.static(range(U)):
-                            if ti.static(i != j):
-                                if link[i, j]:
-                                    merged_known = ti.max(merged_known, cell_known[j])
-                                    merged_seen[i] = ti.max(merged_seen[i], cell_seen[j])
-                        if merged_known != cell_known[i]:
-                            known[(b * U + i) * NN + cell] = ti.u8(merged_known)
-                            grid[(b * U + i) * 3 * NN + cell] = occupancy_code(merged_known)
-                        if merged_seen[i] != cell_seen[i]:
-                            last_seen[(b * U + i) * NN + cell] = ti.cast(merged_seen[i], ti.i16)
-                            if ti.static(MARKS_ARE_AGES):
-                                grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
-                if ti.static(not MARKS_ARE_AGES):
-                    union_seen = -1
-                    for i in ti.static(range(U)):
-                        grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
-                        union_seen = ti.max(union_seen, merged_seen[i])
-                    state[b * 4 * NN + NN + cell] = mark_code(union_seen, t)
+                    row, col = agent_ints[b, i, AGENT_ROW], agent_ints[b, i, AGENT_COL]
+                    for dy in range(-REACH, REACH + 1):
+                        r = row + dy
+                        if 0 <= r < N:
+                            for dx in range(-REACH, REACH + 1):
+                                c = col + dx
+                                if 0 <= c < N:
+                                    merge_cell(b, r * N + c, t, link, any_link, known, last_seen, grid, state)
+            else:
+                for n in range(1, 1 + seeable):
+                    merge_cell(b, seeable_cells[m, n], t, link, any_link, known, last_seen, grid, state)
+        if ti.static(U > 1):
+            env_info[b, ENV_SYNCED] = complete
 
     @ti.kernel
     def step(actions: ints2, mask: bytes1, phases: ti.i32, limit: ti.i32, links: bytes3, pool: bytes1,
@@ -603,6 +642,6 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                                           grid_words, state_words)
                     sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
                               last_seen, pheromone, window, grid, state)
-                    merge_observe_env(b, links, env_info, seeable_cells, known, last_seen, grid, state)
+                    merge_observe_env(b, links, agent_ints, env_info, seeable_cells, known, last_seen, grid, state)
 
     return types.SimpleNamespace(reset=reset, step=step)
