@@ -312,6 +312,23 @@ def test_the_benchmark_table_marks_each_target():
     assert "| update / matmul | 40% | >= 35% | met |" in table
 
 
+def test_the_benchmark_reports_the_median_run_and_lists_them_all():
+    from piloc.train.bench import markdown_table, median_run
+
+    base = {"machine": "cpu", "config": "default", "share_simulator": 0.02, "share_rollout_forward": 0.2,
+            "share_update": 0.75, "share_other": 0.03, "forward_mflop_per_sample": 10.0,
+            "train_mflop_per_sample": 30.0, "update_gflops": 90.0, "rollout_forward_gflops": 40.0,
+            "matmul_gflops": 250.0}
+    runs = [dict(base, update_vs_matmul=r, agent_steps_per_s=s) for r, s in ((0.40, 1100.0), (0.33, 1300.0),
+                                                                             (0.37, 1200.0))]
+    row = median_run(runs)
+    assert (row["update_vs_matmul"], row["agent_steps_per_s"]) == (0.37, 1200.0)
+    assert row["runs_update_vs_matmul"] == [0.40, 0.33, 0.37]
+    table = markdown_table(row)
+    assert "all runs: 40%, 33%, 37%; agent-steps/s: 1,100, 1,300, 1,200" in table
+    assert "| update / matmul | 37% | >= 35% | met |" in table
+
+
 def test_training_runs_without_the_pheromone_observation(tmp_path):
     import dataclasses
 

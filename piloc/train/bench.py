@@ -15,6 +15,10 @@ network on the dungeon train split for a few updates and reports, from one run:
 
 Targets (the training issue): simulator <= 10% of training time, update >=
 35% of the matmul rate, end-to-end >= 1,000 agent-steps/s.
+
+On a shared machine one run's figures can move by a fifth, so the command
+repeats the measurement (``--repeats``, default 3) and reports the run with
+the median update/matmul ratio, every run's ratio and speed beside it.
 """
 
 from __future__ import annotations
@@ -132,6 +136,17 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     }
 
 
+def median_run(runs: list[dict]) -> dict:
+    """The run with the median update/matmul ratio (the upper middle one of an even count),
+    with every run's ratio and end-to-end speed under ``runs_update_vs_matmul`` and
+    ``runs_agent_steps_per_s``, in the order they ran."""
+    ordered = sorted(runs, key=lambda run: run["update_vs_matmul"])
+    row = dict(ordered[len(ordered) // 2])
+    row["runs_update_vs_matmul"] = [run["update_vs_matmul"] for run in runs]
+    row["runs_agent_steps_per_s"] = [run["agent_steps_per_s"] for run in runs]
+    return row
+
+
 def markdown_table(result: dict) -> str:
     """The benchmark as a markdown table, with each target and whether it was met."""
     def verdict(ok: bool) -> str:
@@ -153,8 +168,13 @@ def markdown_table(result: dict) -> str:
         ("update / matmul", f"{100 * result['update_vs_matmul']:.0f}%", ">= 35%",
          verdict(result["update_vs_matmul"] >= 0.35)),
     ]
-    lines = [f"Machine: {result['machine']}", f"Config: {result['config']}", "",
-             "| quantity | measured | target | |", "|---|---|---|---|"]
+    lines = [f"Machine: {result['machine']}", f"Config: {result['config']}"]
+    if len(result.get("runs_update_vs_matmul", [])) > 1:
+        ratios = ", ".join(f"{100 * r:.0f}%" for r in result["runs_update_vs_matmul"])
+        speeds = ", ".join(f"{v:,.0f}" for v in result["runs_agent_steps_per_s"])
+        lines.append(f"Runs: {len(result['runs_update_vs_matmul'])}; the table is the one with the median "
+                     f"update/matmul ratio (all runs: {ratios}; agent-steps/s: {speeds})")
+    lines += ["", "| quantity | measured | target | |", "|---|---|---|---|"]
     lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
     return "\n".join(lines)
 
@@ -163,12 +183,19 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m piloc.train.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=4, help="timed updates (default 4)")
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates first (default 1)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="measurements in a row; the table is the median one (default 3)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="train.* / world.* overrides")
     args = parser.parse_args(argv)
+    for name in ("updates", "warmup", "repeats"):
+        # At least one warmup update: the first one compiles kernels and allocates buffers.
+        if getattr(args, name) < 1:
+            parser.error(f"--{name}={getattr(args, name)} must be at least 1")
     from piloc.train.cli import load_run_config
 
     train_cfg, world_cfg = load_run_config(args.overrides)
-    print(markdown_table(run_benchmark(train_cfg, world_cfg, args.updates, args.warmup)))
+    runs = [run_benchmark(train_cfg, world_cfg, args.updates, args.warmup) for _ in range(args.repeats)]
+    print(markdown_table(median_run(runs)))
     return 0
 
 
