@@ -30,11 +30,16 @@ Here the same phases are arranged for speed:
   - Time marks are aged in place. With the default rate a mark's byte code
     is its age, min(t - last_seen, 250), so one step adds 1 to every code
     below 250 (255, never seen, stays). That runs eight codes at a time on
-    64-bit words, over only the words holding a map's *seeable* cells (free
-    cells and obstacles with a free 8-neighbour; nothing else is ever in
-    view). Sensing writes code 0 where it looks, a merge the code of the
-    later step it brings. With any other rate the codes are rebuilt from
-    ``last_seen`` over the seeable cells each step.
+    64-bit words, over only the words the plane has written a mark to this
+    episode (``live_words``; a word is listed when sensing or a merge first
+    writes to it). Sensing writes code 0 where it looks, a merge the code of
+    the later step it brings. With any other rate the codes are rebuilt
+    from ``last_seen`` over the map's *seeable* cells each step (free cells
+    and obstacles with a free 8-neighbour; nothing else is ever in view).
+  - The map exchange visits only cells where the agents' maps can differ:
+    the words the global state's mark plane lists (cells some agent has
+    seen), or, while every agent hears every other (``ENV_SYNCED``), only
+    the squares around the agents.
   - Pheromone is nonzero only on cells agents have stood on, so each
     environment lists those cells (``pheromone_cells``) and evaporation
     walks the list: the same float32 products as the reference's
@@ -58,8 +63,11 @@ Packed layouts:
 * ``targets`` int32 [B, G, 3]: row, col, found (0 no, 1 yes; 2 only while
   sensing: found this step by an earlier agent, which still counts for later ones).
 * ``free_cells`` int32 [M, 1 + F]: count of free cells, then their flat indices.
-* ``seeable_cells`` int32 [M, 1 + S]: the same for the seeable cells;
-  ``seeable_words`` int32 [M, 1 + W]: the same for the 8-cell words that hold one.
+* ``seeable_cells`` int32 [M, 1 + S]: the same for the seeable cells.
+* ``live_words`` int32 [B, U + 1, 1 + W] (W = ceil(N*N / 8)): per mark plane
+  (agent i's is plane i, the global state's plane U), the count of 8-cell
+  words holding a code below 255, then their indices within the plane;
+  ``live_flags`` uint8 [B, U + 1, W]: 1 for the listed words.
 * ``pheromone_cells`` int32 [B, 1 + F]: count of cells with pheromone, then their flat indices.
 * ``last_seen`` int16 [B, U, N, N] (-1 never) and ``known`` uint8 [B, U, N, N], flat.
 * ``grid`` uint8 [B, U, 3, N, N] and ``state`` uint8 [B, 4, N, N], flat.
@@ -233,6 +241,9 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     MARKS_ARE_AGES = bool(np.array_equal(mark_codes, np.minimum(np.arange(len(mark_codes)), 250)))
     # Mark planes age eight bytes at a time when every plane starts on a word.
     WORDS = NN % 8 == 0
+    # Then each plane also lists the words it has written a code below 255 to
+    # this episode (``live_words``): only they can age, so only they are visited.
+    LIVE = WORDS and MARKS_ARE_AGES
 
     @ti.func
     def mark_code(seen, t) -> ti.u8:
@@ -244,11 +255,23 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 code = mark_field[ti.min(t - seen, OLDEST_AGE)]
         return code
 
+    @ti.func
+    def list_live(b, plane, cell, live_words: ti.template(), live_flags: ti.template()):
+        """Before a code below 255 goes to ``cell`` of mark plane ``plane`` (agent i is
+        plane i, the global state plane U): list the cell's word for aging."""
+        if ti.static(LIVE):
+            w = cell // 8
+            if live_flags[b, plane, w] == 0:
+                live_flags[b, plane, w] = ti.u8(1)
+                n = live_words[b, plane, 0]
+                live_words[b, plane, 1 + n] = w
+                live_words[b, plane, 0] = n + 1
+
     @ti.kernel
     def reset(mask: bytes1, map_override: ints1, pool: bytes1, free_cells: ints2, env_info: ints2,
               agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
               known: bytes1, last_seen: shorts1, pheromone: floats1, pheromone_cells: ints2,
-              grid: bytes1, state: bytes1):
+              grid: bytes1, state: bytes1, live_words: ints3, live_flags: bytes3):
         n_maps = pool.shape[0] // NN
         for b in range(mask.shape[0]):
             if mask[b] != 0:
@@ -262,6 +285,10 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 env_info[b, ENV_FOUND_NOW] = 0
                 env_info[b, ENV_SYNCED] = 1  # blank maps are all the same
                 pheromone_cells[b, 0] = 0
+                for plane in range(U + 1):
+                    live_words[b, plane, 0] = 0
+                    for w in range(live_flags.shape[2]):
+                        live_flags[b, plane, w] = ti.u8(0)
                 count = free_cells[m, 0]
                 # Agents then targets on distinct free cells: a hashed pick,
                 # moved on to the next untaken free cell while taken.
@@ -398,7 +425,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     @ti.func
     def sense_env(b, find_targets, pool: ti.template(), env_info: ti.template(), agent_ints: ti.template(), agent_floats: ti.template(),
                   targets: ti.template(), known: ti.template(), last_seen: ti.template(), pheromone: ti.template(), window: ti.template(),
-                  grid: ti.template(), state: ti.template()):
+                  grid: ti.template(), state: ti.template(), live_words: ti.template(), live_flags: ti.template()):
         m = env_info[b, ENV_MAP]
         t = env_info[b, ENV_T]
         for i in range(U):  # not unrolled: one copy of the sensing code compiles much faster
@@ -431,6 +458,8 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     last_seen[base + cell] = ti.cast(t, ti.i16)
                     if ti.static(MARKS_ARE_AGES):
                         # Seen now: age 0 for the agent and for the union (module doc).
+                        list_live(b, i, cell, live_words, live_flags)
+                        list_live(b, U, cell, live_words, live_flags)
                         grid[grid_base + NN + cell] = ti.u8(0)
                         state[b * 4 * NN + NN + cell] = ti.u8(0)
             agent_ints[b, i, AGENT_REVEALED] = revealed
@@ -487,17 +516,18 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         pheromone_cells[b, 0] = kept
 
     @ti.func
-    def age_plane(m, seeable_cells: ti.template(), seeable_words: ti.template(), words: ti.template(),
+    def age_plane(b, plane, m, seeable_cells: ti.template(), live_words: ti.template(), words: ti.template(),
                   bytes_: ti.template(), start):
         """One step older: every mark code below 250 of the plane at byte ``start``
-        goes up by one (250 is saturated, 255 never seen). Only seeable cells
-        can hold a mark, so only their words (or cells) are visited."""
+        goes up by one (250 is saturated, 255 never seen). Only the words the
+        plane lists as live can hold such a code, so only they are visited
+        (cell by cell, the seeable cells, when planes do not split into words)."""
         if ti.static(WORDS):
             # Eight codes per 64-bit word. A byte is >= 250 exactly when its top
             # bit is set and its low seven bits are >= 122, i.e. adding 6 to
             # them carries into bit 7 (no carry can leave the byte).
-            for n in range(1, 1 + seeable_words[m, 0]):
-                w = start // 8 + seeable_words[m, n]
+            for n in range(1, 1 + live_words[b, plane, 0]):
+                w = start // 8 + live_words[b, plane, n]
                 x = ti.cast(words[w], ti.u64)
                 carry = (x & ti.u64(0x7F7F7F7F7F7F7F7F)) + ti.u64(0x0606060606060606)
                 saturated = (x & carry & ti.u64(0x8080808080808080)) >> ti.u64(7)
@@ -510,16 +540,16 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     bytes_[cell] = code + ti.u8(1)
 
     @ti.func
-    def age_marks_env(b, env_info: ti.template(), seeable_cells: ti.template(), seeable_words: ti.template(),
+    def age_marks_env(b, env_info: ti.template(), seeable_cells: ti.template(), live_words: ti.template(),
                       grid: ti.template(), state: ti.template(), grid_words: ti.template(), state_words: ti.template()):
         m = env_info[b, ENV_MAP]
         for i in ti.static(range(U)):
-            age_plane(m, seeable_cells, seeable_words, grid_words, grid, (b * U + i) * 3 * NN + NN)
-        age_plane(m, seeable_cells, seeable_words, state_words, state, b * 4 * NN + NN)
+            age_plane(b, i, m, seeable_cells, live_words, grid_words, grid, (b * U + i) * 3 * NN + NN)
+        age_plane(b, U, m, seeable_cells, live_words, state_words, state, b * 4 * NN + NN)
 
     @ti.func
     def merge_cell(b, cell, t, link, any_link, known: ti.template(), last_seen: ti.template(),
-                   grid: ti.template(), state: ti.template()):
+                   grid: ti.template(), state: ti.template(), live_words: ti.template(), live_flags: ti.template()):
         """The map exchange at one cell: each agent takes the max of the known levels and
         last-seen steps of the agents it hears (and, with a general mark table, every mark
         is rewritten)."""
@@ -546,6 +576,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 if merged_seen[i] != cell_seen[i]:
                     last_seen[(b * U + i) * NN + cell] = ti.cast(merged_seen[i], ti.i16)
                     if ti.static(MARKS_ARE_AGES):
+                        list_live(b, i, cell, live_words, live_flags)
                         grid[(b * U + i) * 3 * NN + NN + cell] = mark_code(merged_seen[i], t)
         if ti.static(not MARKS_ARE_AGES):
             union_seen = -1
@@ -560,7 +591,8 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     @ti.func
     def merge_observe_env(b, links: ti.template(), agent_ints: ti.template(), env_info: ti.template(),
                           seeable_cells: ti.template(), known: ti.template(), last_seen: ti.template(),
-                          grid: ti.template(), state: ti.template()):
+                          grid: ti.template(), state: ti.template(), live_words: ti.template(),
+                          live_flags: ti.template()):
         """Map exchange over ``links`` over the map's seeable cells; with a general
         mark table, also every time mark (with the default one they are aged in place).
 
@@ -595,19 +627,29 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                             for dx in range(-REACH, REACH + 1):
                                 c = col + dx
                                 if 0 <= c < N:
-                                    merge_cell(b, r * N + c, t, link, any_link, known, last_seen, grid, state)
+                                    merge_cell(b, r * N + c, t, link, any_link, known, last_seen, grid, state,
+                                               live_words, live_flags)
+            elif ti.static(LIVE) and 8 * live_words[b, U, 0] < seeable:
+                # Maps differ only where some agent has looked: the words the
+                # global state's mark plane lists.
+                for n in range(1, 1 + live_words[b, U, 0]):
+                    first = 8 * live_words[b, U, n]
+                    for k in range(8):
+                        merge_cell(b, first + k, t, link, any_link, known, last_seen, grid, state,
+                                   live_words, live_flags)
             else:
                 for n in range(1, 1 + seeable):
-                    merge_cell(b, seeable_cells[m, n], t, link, any_link, known, last_seen, grid, state)
+                    merge_cell(b, seeable_cells[m, n], t, link, any_link, known, last_seen, grid, state,
+                               live_words, live_flags)
         if ti.static(U > 1):
             env_info[b, ENV_SYNCED] = complete
 
     @ti.kernel
     def step(actions: ints2, mask: bytes1, phases: ti.i32, limit: ti.i32, links: bytes3, pool: bytes1,
-             env_info: ints2, seeable_cells: ints2, seeable_words: ints2, agent_ints: ints3, agent_floats: floats3,
+             env_info: ints2, seeable_cells: ints2, agent_ints: ints3, agent_floats: floats3,
              history: ints4, targets: ints3, known: bytes1, last_seen: shorts1, pheromone: floats1,
              pheromone_cells: ints2, window: floats4, grid: bytes1, state: bytes1,
-             grid_words: words1, state_words: words1):
+             grid_words: words1, state_words: words1, live_words: ints3, live_flags: bytes3):
         """The phases of a step that ``phases`` names (bits, see :data:`PHASE_MOVE` ...), one
         task per environment so its cells stay in cache from the move to the last time mark.
 
@@ -638,10 +680,11 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     if stepping:
                         evaporate_env(b, pheromone, pheromone_cells, state)
                         if ti.static(MARKS_ARE_AGES):
-                            age_marks_env(b, env_info, seeable_cells, seeable_words, grid, state,
+                            age_marks_env(b, env_info, seeable_cells, live_words, grid, state,
                                           grid_words, state_words)
                     sense_env(b, stepping, pool, env_info, agent_ints, agent_floats, targets, known,
-                              last_seen, pheromone, window, grid, state)
-                    merge_observe_env(b, links, agent_ints, env_info, seeable_cells, known, last_seen, grid, state)
+                              last_seen, pheromone, window, grid, state, live_words, live_flags)
+                    merge_observe_env(b, links, agent_ints, env_info, seeable_cells, known, last_seen, grid, state,
+                                      live_words, live_flags)
 
     return types.SimpleNamespace(reset=reset, step=step)

@@ -21,7 +21,7 @@ from piloc.sim.los import sight_masks, sight_table
 
 
 def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Check a stack of maps against the config and index their free cells.
 
     Args:
@@ -31,10 +31,7 @@ def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None
         ``pool`` uint8 [M, N, N]; ``free_cells`` int32 [M, 1 + F]: the count
         of free cells, then their flat indices in row-major order; and
         ``seeable_cells`` int32 [M, 1 + S], the same for the cells that can
-        ever be in view: free cells and obstacles with a free 8-neighbour;
-        ``seeable_words`` int32 [M, 1 + W], the same for the 8-cell words
-        (flat cells ``8w`` to ``8w + 7``) holding a seeable cell, where a
-        plane of N*N cells divides into words (else [M, 1] of zeros).
+        ever be in view: free cells and obstacles with a free 8-neighbour.
     Raises:
         ValueError naming the first map that is the wrong size, has no free
         cell, or has fewer free cells than agents plus targets.
@@ -67,11 +64,7 @@ def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None
         for dx in (-1, 0, 1):
             near_free |= padded[:, 1 + dy : 1 + dy + n, 1 + dx : 1 + dx + n]
     seeable = free | near_free
-    if (n * n) % 8 == 0:
-        words = _cell_lists(seeable.reshape(len(seeable), -1, 8).any(axis=2))
-    else:
-        words = np.zeros((len(seeable), 1), dtype=np.int32)
-    return free.astype(np.uint8), _cell_lists(free), _cell_lists(seeable), words
+    return free.astype(np.uint8), _cell_lists(free), _cell_lists(seeable)
 
 
 def _cell_lists(masks: np.ndarray) -> np.ndarray:
@@ -151,7 +144,9 @@ class Simulator:
         (0 unknown, 1 free, 2 obstacle), ``last_seen`` int16 [B, U, N, N]
         (-1 never), ``pheromone`` float32 [B, N, N], ``pheromone_cells`` int32
         [B, 1 + F]: the count of cells with nonzero pheromone, then their flat
-        indices in the order they were first scented.
+        indices in the order they were first scented; ``live_words`` int32
+        [B, U + 1, 1 + ceil(N*N/8)] and ``live_flags`` uint8 [B, U + 1, ceil(N*N/8)]:
+        per time-mark plane, the words holding a mark (see the kernels).
     Observation tensors, rewritten in place by every step:
         ``grid`` uint8 [B, U, 3, N, N], ``window`` float32 [B, U, l, l],
         ``state`` uint8 [B, 4, N, N] (see docs/explanation/environment.md).
@@ -165,14 +160,13 @@ class Simulator:
         self.device = start_taichi(backend, threads)
         self.batch_size = B = int(batch_size)
         U, G, N, H = config.n_agents, config.n_targets, config.map_size, config.history_length
-        pool, free_cells, seeable_cells, seeable_words = prepare_map_pool(maps, config, map_names)
+        pool, free_cells, seeable_cells = prepare_map_pool(maps, config, map_names)
         device = self.device
 
         def tensor(array):
             return torch.from_numpy(np.ascontiguousarray(array)).to(device)
 
         self.pool, self.free_cells, self.seeable_cells = tensor(pool), tensor(free_cells), tensor(seeable_cells)
-        self.seeable_words = tensor(seeable_words)
         self.n_maps = len(pool)
 
         def zeros(*shape, dtype=torch.int32):
@@ -191,6 +185,13 @@ class Simulator:
         self.grid = zeros(B, U, 3, N, N, dtype=torch.uint8)
         self.window = zeros(B, U, config.window, config.window, dtype=torch.float32)
         self.state = zeros(B, 4, N, N, dtype=torch.uint8)
+        # Per mark plane (agent i is plane i, the global state plane U): the
+        # count, then the 8-cell words it has written a code below 255 to this
+        # episode, in the order first written; and a flag per word. Aging
+        # visits only these words (piloc.sim.kernels).
+        words = -(-N * N // 8)
+        self.live_words = zeros(B, U + 1, 1 + words)
+        self.live_flags = zeros(B, U + 1, words, dtype=torch.uint8)
         self._no_override = torch.full((B,), -1, dtype=torch.int32, device=device)
         self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
 
@@ -210,13 +211,13 @@ class Simulator:
         self._reset = BoundKernel(self.kernels.reset, [
             mask, self._no_override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
             self.agent_floats, self.history, self.targets, f["known"], f["last_seen"], f["pheromone"],
-            self.pheromone_cells, f["grid"], f["state"]], varying=(0, 1))
+            self.pheromone_cells, f["grid"], f["state"], self.live_words, self.live_flags], varying=(0, 1))
         self.links = zeros(B, U, U, dtype=torch.uint8)
         self._step = BoundKernel(self.kernels.step, [
-            zeros(B, U), mask, 0, 0, self.links, f["pool"], self.env_info, self.seeable_cells, self.seeable_words,
+            zeros(B, U), mask, 0, 0, self.links, f["pool"], self.env_info, self.seeable_cells,
             self.agent_ints, self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
             f["pheromone"], self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"],
-            f["state_words"]], varying=(0, 1, 2, 3, 4))
+            f["state_words"], self.live_words, self.live_flags], varying=(0, 1, 2, 3, 4))
 
     # ----------------------------------------------------------------- views
     @property

@@ -213,7 +213,7 @@ def value_loss(new_value: torch.Tensor, old_value: torch.Tensor, target: torch.T
 
 # ============================================================ environment state (exact resume)
 # Simulator tensors that hold the map pool, not a world's state.
-_CONSTANT_SIM_TENSORS = {"pool", "free_cells", "seeable_cells", "seeable_words"}
+_CONSTANT_SIM_TENSORS = {"pool", "free_cells", "seeable_cells"}
 
 
 def env_state_dict(env) -> dict:
