@@ -86,14 +86,14 @@ class RangeComm:
 
 def spec_reward(quantities: dict[str, torch.Tensor]) -> torch.Tensor:
     """float32 [B, U]: SPEC's r_e + r_re + r_co + r_ph with the paper's weights."""
-    revealed = quantities["newly_revealed"].to(torch.float32)
-    found = quantities["found_by_agent"] > 0
-    explore = 0.5 * revealed
-    reexplore = torch.where(found, torch.full_like(revealed, 0.1), 0.01 * quantities["reexplore_sum"] - 1.0)
+    explore = 0.5 * quantities["newly_revealed"].to(torch.float32)
+    reexplore = torch.where(quantities["found_by_agent"] > 0, 0.1, 0.01 * quantities["reexplore_sum"] - 1.0)
     collision = -3.0 * quantities["collided"].to(torch.float32)
     before, now = quantities["pheromone_sum_before"], quantities["pheromone_sum"]
-    relative = torch.where(before > 0, (before - now) / torch.where(before > 0, before, 1.0), 0.0)
-    pheromone = 0.1 * relative + 0.1 * (before - now)
+    drop = before - now
+    # drop / before is inf or nan where before == 0; where() keeps 0 there.
+    relative = torch.where(before > 0, drop / before, 0.0)
+    pheromone = 0.1 * relative + 0.1 * drop
     return explore + reexplore + collision + pheromone
 
 
@@ -229,18 +229,24 @@ class PilocEnv:
             sim.move(actions, mask)
             links = self._links()
             sim.sense_and_observe(links, mask)
-        stepped = mask.to(torch.float32)
         messages, sent_bytes = self._call_plugin("comm strategy", "cost", self.comm.cost, links)
-        messages, sent_bytes = messages * stepped, sent_bytes * stepped
+        reward = self.reward_fn(sim.quantities())
+        # With auto-reset every environment steps every time; otherwise the
+        # ones whose episode ended stand still and count nothing.
+        some_stopped = not self.autoreset
+        if some_stopped:
+            stepped = mask.to(torch.float32)
+            messages, sent_bytes, reward = messages * stepped, sent_bytes * stepped, reward * stepped[:, None]
         self.episode_messages += messages
         self.episode_bytes += sent_bytes
-        reward = self.reward_fn(sim.quantities()) * stepped[:, None]
         self.episode_return += reward
         found = sim.targets_found
         terminated = found == self.config.n_targets
         truncated = (sim.step_count >= self.config.max_steps) & ~terminated
         info.update(targets_found=found, messages=messages, bytes=sent_bytes)
-        done = (terminated | truncated) & (mask != 0)
+        done = terminated | truncated
+        if some_stopped:
+            done &= mask != 0
         if bool(done.any()):
             ids = done.nonzero().squeeze(1)
             info["final"] = {
@@ -314,7 +320,8 @@ class PilocEnv:
             raise ValueError(f"actions must be an integer tensor of shape {expected}, got dtype {actions.dtype}")
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions must have shape {expected} (envs, agents), got {tuple(actions.shape)}")
-        if bool(((actions < 0) | (actions > 3)).any()):
+        lowest, highest = torch.aminmax(actions)  # one pass, not three
+        if int(lowest) < 0 or int(highest) > 3:
             bad = actions[(actions < 0) | (actions > 3)][0].item()
             raise ValueError(f"actions must be in 0..3 (left, up, right, down), got {bad}")
         return actions.to(device=self.device, dtype=torch.int32).contiguous()

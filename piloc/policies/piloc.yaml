@@ -1,5 +1,64 @@
+name: piloc
+description: pheromone + local communication
+world:
+  n_agents: 2
+  n_targets: 6
+  map_size: 60
+  view_radius: 5.0
+  comm_range: 10.0
+  pheromone_max: 10.0
+  pheromone_decay: 0.02
+  pheromone_window: 0
+  time_mark_max: 0.3
+  time_mark_rate: 0.0012
+  max_steps: 250
+  history_length: 10
+  pheromone_observation: true
+maps:
+  source: dungeon
+  train_split: train
+  eval_split: test
+  path: ''
+  count: 256
+  seed: 0
+comm:
+  name: range
+  params:
+    comm_range: -1.0
+rewards:
+  exploration:
+    name: exploration
+    weight: 1.0
+    params:
+      per_cell: 0.5
+  reexploration:
+    name: reexploration
+    weight: 1.0
+    params:
+      scale: 0.01
+      offset: -1.0
+      found_value: 0.1
+  collision:
+    name: collision
+    weight: 1.0
+    params:
+      penalty: 3.0
+  pheromone:
+    name: pheromone
+    weight: 1.0
+    params:
+      alpha: 0.1
+      beta: 0.1
+  target_found:
+    name: target_found
+    weight: 1.0
+    params:
+      bonus: 0.0
+fallback:
+  name: none
+  params: {}
 train:
-  total_env_steps: 2000000
+  total_env_steps: 923648
   num_envs: 64
   rollout_length: 32
   lr: 0.0005
@@ -29,7 +88,7 @@ train:
     patch: 4
     conv_channels:
     - 16
-    - 32
+    - 48
     mixed_channels: 32
     mixed_positions: 16
     pheromone_channels:
@@ -43,17 +102,14 @@ train:
   checkpoint_every: 10
   log_every: 1
   progress: false
-world:
+eval:
+  scenarios: 250
+  seed: 0
   n_agents: 2
   n_targets: 6
-  map_size: 60
-  view_radius: 5.0
-  comm_range: 10.0
-  pheromone_max: 10.0
-  pheromone_decay: 0.02
-  pheromone_window: 0
-  time_mark_max: 0.3
-  time_mark_rate: 0.0012
   max_steps: 250
-  history_length: 10
-  pheromone_observation: true
+  split: test
+  fallback: none
+  confidence: 0.95
+  bootstrap_samples: 2000
+  deterministic: false
