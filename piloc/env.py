@@ -35,7 +35,9 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
+from piloc.plugin_api import CommStrategy
 from piloc.sim import hashing
+from piloc.sim import kernels as K
 from piloc.sim.config import WorldConfig
 from piloc.sim.simulator import Simulator, range_limit
 
@@ -80,8 +82,12 @@ class RangeComm:
         return range_links(positions, self.comm_range)
 
     def cost(self, links: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        messages = links.sum(dim=(1, 2), dtype=torch.float32)
-        return messages, messages * float(self.message_bytes)
+        return CommStrategy.cost(self, links)
+
+
+# Costs that charge message_bytes for each off-diagonal nonzero link: the step
+# kernel counts those links itself, so PilocEnv.step does not call them.
+_ONE_MESSAGE_PER_LINK = (RangeComm.cost, CommStrategy.cost)
 
 
 def spec_reward(quantities: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -221,6 +227,7 @@ class PilocEnv:
         if self.planner is not None:
             actions = self._call_plugin("fallback planner", "override", self.planner.override, actions)
             info["fallback"] = self.planner.active()
+        sim.spec_reward = self.reward_fn is spec_reward  # then the kernel computes it
         in_range = getattr(self.comm, "range_links", None)
         if in_range is not None:
             # The strategy's links are exactly the range graph: one fused kernel.
@@ -229,8 +236,16 @@ class PilocEnv:
             sim.move(actions, mask)
             links = self._links()
             sim.sense_and_observe(links, mask)
-        messages, sent_bytes = self._call_plugin("comm strategy", "cost", self.comm.cost, links)
-        reward = self.reward_fn(sim.quantities())
+        if type(self.comm).cost in _ONE_MESSAGE_PER_LINK:
+            # The kernel counted the links it merged along.
+            messages = sim.link_count.to(torch.float32)
+            sent_bytes = messages * float(self.comm.message_bytes)
+        else:
+            messages, sent_bytes = self._call_plugin("comm strategy", "cost", self.comm.cost, links)
+        if sim.spec_reward:
+            reward = sim.reward.clone()  # computed by the step kernel, as spec_reward would
+        else:
+            reward = self.reward_fn(sim.quantities())
         # With auto-reset every environment steps every time; otherwise the
         # ones whose episode ended stand still and count nothing.
         some_stopped = not self.autoreset
@@ -240,11 +255,11 @@ class PilocEnv:
         self.episode_messages += messages
         self.episode_bytes += sent_bytes
         self.episode_return += reward
-        found = sim.targets_found
-        terminated = found == self.config.n_targets
-        truncated = (sim.step_count >= self.config.max_steps) & ~terminated
+        found = sim.targets_found.clone()
+        end = sim.episode_end  # set by the kernel against config.max_steps
+        terminated, truncated = end == K.END_TERMINATED, end == K.END_TRUNCATED
         info.update(targets_found=found, messages=messages, bytes=sent_bytes)
-        done = terminated | truncated
+        done = end != K.END_RUNNING
         if some_stopped:
             done &= mask != 0
         if bool(done.any()):
@@ -293,7 +308,11 @@ class PilocEnv:
 
     def _reset_masked(self, mask: torch.Tensor, override) -> None:
         self.sim.reset(mask, override)
-        self.sim.sense_and_observe(self._links(), mask, stepping=False)
+        in_range = getattr(self.comm, "range_links", None)
+        if in_range is not None:
+            self.sim.sense_in_range(mask, float(in_range))  # the kernel builds the range links
+        else:
+            self.sim.sense_and_observe(self._links(), mask, stepping=False)
         if self.planner is not None:
             self._call_plugin("fallback planner", "reset", self.planner.reset, mask)
 

@@ -60,3 +60,36 @@ def test_fused_range_step_matches_move_links_sense(monkeypatch):
     for name, value in vars(fused.sim).items():
         if isinstance(value, torch.Tensor) and name != "links":
             assert torch.equal(value, getattr(split.sim, name)), f"simulator tensor {name} differs"
+
+
+def test_the_kernel_tally_matches_the_torch_path(monkeypatch):
+    """Reward, messages, found targets and episode ends counted by the step kernel
+    equal what spec_reward, CommStrategy.cost and the targets give in torch."""
+    from piloc.env import RangeComm, spec_reward
+    from piloc.plugin_api import CommStrategy
+
+    class CountedInTorch(RangeComm):
+        def cost(self, links):  # overridden, so the env calls it instead of reading the kernel's count
+            return CommStrategy.cost(self, links)
+
+    fast, slow = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=False)
+    slow.reward_fn = lambda quantities: spec_reward(quantities)  # not the default: computed in torch
+    slow.comm = CountedInTorch(slow.config.comm_range, slow.config.map_size)
+    fast.reset(seed=8)
+    slow.reset(seed=8)
+    rng = np.random.default_rng(2)
+    ends = 0
+    for _ in range(70):
+        actions = torch.from_numpy(rng.integers(0, 4, size=(4, 3)))
+        _, reward_fast, terminated_fast, truncated_fast, info_fast = fast.step(actions)
+        _, reward_slow, terminated_slow, truncated_slow, info_slow = slow.step(actions)
+        assert fast.sim.spec_reward and not slow.sim.spec_reward
+        assert torch.equal(reward_fast, reward_slow)
+        assert torch.equal(terminated_fast, terminated_slow) and torch.equal(truncated_fast, truncated_slow)
+        targets = fast.sim.targets[..., 2]
+        assert torch.equal(fast.sim.targets_found, (targets == 1).sum(dim=1, dtype=torch.int32))
+        for key in ("messages", "bytes", "targets_found"):
+            assert torch.equal(info_fast[key], info_slow[key]), key
+        assert torch.equal(fast.episode_return, slow.episode_return)
+        ends += int((terminated_fast | truncated_fast).sum())
+    assert ends >= 4, "the rollout should cross auto-resets"

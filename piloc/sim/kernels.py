@@ -54,9 +54,15 @@ Here the same phases are arranged for speed:
 
 Packed layouts:
 
-* ``env_info`` int32 [B, 6]: map id, env seed (uint32 bits), episode, t,
-  targets found this step, and 1 while all agents' maps are the same (set
-  by a reset and by an exchange in which every agent hears every other).
+* ``env_info`` int32 [B, 9]: map id, env seed (uint32 bits), episode, t,
+  targets found this step, 1 while all agents' maps are the same (set by a
+  reset and by an exchange in which every agent hears every other), targets
+  found so far, the last exchange's links (off-diagonal, nonzero), and how
+  the last step left the episode (``END_*``: running, terminated: every
+  target found, truncated: ``t`` reached ``max_steps``).
+* ``reward`` float32 [B, U]: SPEC's reward of the last step, written only
+  with ``PHASE_SPEC_REWARD`` (the same float32 operations as
+  ``piloc.env.spec_reward``).
 * ``agent_ints`` int32 [B, U, 5]: row, col, collided, newly revealed, targets found.
 * ``agent_floats`` float32 [B, U, 3]: re-exploration sum, pheromone window
   sum now, one step earlier.
@@ -81,13 +87,15 @@ import taichi as ti
 from piloc.sim import hashing
 
 # Column indices of the packed layouts.
-ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW, ENV_SYNCED = range(6)
+ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW, ENV_SYNCED, ENV_FOUND, ENV_LINKS, ENV_END = range(9)
+# ENV_END codes: how the last step left the episode.
+END_RUNNING, END_TERMINATED, END_TRUNCATED = 0, 1, 2
 AGENT_ROW, AGENT_COL, AGENT_COLLIDED, AGENT_REVEALED, AGENT_FOUND = range(5)
 AGENT_REEXPLORE, AGENT_PHEROMONE, AGENT_PHEROMONE_BEFORE = range(3)
 TARGET_ROW, TARGET_COL, TARGET_FOUND = range(3)
 
 # Phase bits of the ``step`` kernel.
-PHASE_MOVE, PHASE_RANGE_LINKS, PHASE_SENSE, PHASE_STEPPING = 1, 2, 4, 8
+PHASE_MOVE, PHASE_RANGE_LINKS, PHASE_SENSE, PHASE_STEPPING, PHASE_SPEC_REWARD = 1, 2, 4, 8, 16
 
 # Action deltas in the paper's order: left, up, right, down.
 MOVE_ROWS = (0, -1, 0, 1)
@@ -106,6 +114,7 @@ bytes1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
 bytes3 = ti.types.ndarray(dtype=ti.u8, ndim=3)
 floats1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 words1 = ti.types.ndarray(dtype=ti.i64, ndim=1)
+floats2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 floats3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
 floats4 = ti.types.ndarray(dtype=ti.f32, ndim=4)
 
@@ -241,6 +250,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     MARKS_ARE_AGES = bool(np.array_equal(mark_codes, np.minimum(np.arange(len(mark_codes)), 250)))
     # Mark planes age eight bytes at a time when every plane starts on a word.
     WORDS = NN % 8 == 0
+    UNKNOWN_WORD = int(np.frombuffer(bytes([CODE_UNKNOWN]) * 8, dtype=np.int64)[0])
     # Then each plane also lists the words it has written a code below 255 to
     # this episode (``live_words``): only they can age, so only they are visited.
     LIVE = WORDS and MARKS_ARE_AGES
@@ -271,7 +281,8 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
     def reset(mask: bytes1, map_override: ints1, pool: bytes1, free_cells: ints2, env_info: ints2,
               agent_ints: ints3, agent_floats: floats3, history: ints4, targets: ints3,
               known: bytes1, last_seen: shorts1, pheromone: floats1, pheromone_cells: ints2,
-              grid: bytes1, state: bytes1, live_words: ints3, live_flags: bytes3):
+              grid: bytes1, state: bytes1, live_words: ints3, live_flags: bytes3, known_words: words1,
+              last_seen_words: words1, pheromone_words: words1, grid_words: words1, state_words: words1):
         n_maps = pool.shape[0] // NN
         for b in range(mask.shape[0]):
             if mask[b] != 0:
@@ -283,6 +294,9 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 env_info[b, ENV_MAP] = m
                 env_info[b, ENV_T] = 0
                 env_info[b, ENV_FOUND_NOW] = 0
+                env_info[b, ENV_FOUND] = 0
+                env_info[b, ENV_LINKS] = 0
+                env_info[b, ENV_END] = END_RUNNING
                 env_info[b, ENV_SYNCED] = 1  # blank maps are all the same
                 pheromone_cells[b, 0] = 0
                 for plane in range(U + 1):
@@ -326,19 +340,38 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                         history[b, i, h, 1] = agent_ints[b, i, AGENT_COL]
                     base = (b * U + i) * NN
                     grid_base = (b * U + i) * 3 * NN
-                    for cell in range(NN):
-                        known[base + cell] = ti.u8(0)
-                        last_seen[base + cell] = ti.i16(-1)
-                        grid[grid_base + cell] = ti.u8(CODE_UNKNOWN)
-                        grid[grid_base + NN + cell] = ti.u8(255)
-                        grid[grid_base + 2 * NN + cell] = ti.u8(0)
+                    if ti.static(WORDS):
+                        # Eight bytes a store (the blank planes are constant bytes).
+                        for w in range(NN // 8):
+                            known_words[base // 8 + w] = ti.i64(0)
+                            grid_words[grid_base // 8 + w] = ti.i64(UNKNOWN_WORD)
+                            grid_words[(grid_base + NN) // 8 + w] = ti.i64(-1)
+                            grid_words[(grid_base + 2 * NN) // 8 + w] = ti.i64(0)
+                        for w in range(NN // 4):  # int16: four a word
+                            last_seen_words[base // 4 + w] = ti.i64(-1)
+                    else:
+                        for cell in range(NN):
+                            known[base + cell] = ti.u8(0)
+                            last_seen[base + cell] = ti.i16(-1)
+                            grid[grid_base + cell] = ti.u8(CODE_UNKNOWN)
+                            grid[grid_base + NN + cell] = ti.u8(255)
+                            grid[grid_base + 2 * NN + cell] = ti.u8(0)
                     grid[grid_base + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
-                for cell in range(NN):
-                    pheromone[b * NN + cell] = 0.0
-                    state[b * 4 * NN + cell] = ti.u8(CODE_UNKNOWN)
-                    state[b * 4 * NN + NN + cell] = ti.u8(255)
-                    state[b * 4 * NN + 2 * NN + cell] = ti.u8(0)
-                    state[b * 4 * NN + 3 * NN + cell] = ti.u8(0)
+                if ti.static(WORDS):
+                    for w in range(NN // 8):
+                        state_words[b * 4 * NN // 8 + w] = ti.i64(UNKNOWN_WORD)
+                        state_words[(b * 4 * NN + NN) // 8 + w] = ti.i64(-1)
+                        state_words[(b * 4 * NN + 2 * NN) // 8 + w] = ti.i64(0)
+                        state_words[(b * 4 * NN + 3 * NN) // 8 + w] = ti.i64(0)
+                    for w in range(NN // 2):  # float32: two a word
+                        pheromone_words[b * NN // 2 + w] = ti.i64(0)
+                else:
+                    for cell in range(NN):
+                        pheromone[b * NN + cell] = 0.0
+                        state[b * 4 * NN + cell] = ti.u8(CODE_UNKNOWN)
+                        state[b * 4 * NN + NN + cell] = ti.u8(255)
+                        state[b * 4 * NN + 2 * NN + cell] = ti.u8(0)
+                        state[b * 4 * NN + 3 * NN + cell] = ti.u8(0)
                 for i in range(U):
                     state[b * 4 * NN + 2 * NN + agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]] = ti.u8(255)
 
@@ -496,22 +529,41 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         env_info[b, ENV_FOUND_NOW] = found_now
 
     @ti.func
-    def evaporate_env(b, pheromone: ti.template(), pheromone_cells: ti.template(), state: ti.template()):
+    def pheromone_code(value) -> ti.i32:
+        """The state channel's byte for a pheromone value (never negative, so truncation is the floor)."""
+        level = ti.min(value, ti.f32(PHEROMONE_MAX))
+        return ti.i32(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5))
+
+    @ti.func
+    def evaporate_env(b, agent_ints: ti.template(), pheromone: ti.template(), pheromone_cells: ti.template(),
+                      state: ti.template()):
         """Evaporation over the env's scented cells (the rest are 0 and stay 0), dropping
-        any that reach 0, and the field's state channel for each."""
+        any that reach 0, and the field's state channel for each.
+
+        A cell's state byte holds the code of its value after the last evaporation,
+        unless an agent deposited there since (this step's move), so the byte is
+        written only where an agent stands or the code changes: most codes change
+        only every few steps, and the state lines need not be touched otherwise.
+        """
+        here = ti.Vector.zero(ti.i32, U)
+        for i in ti.static(range(U)):
+            here[i] = agent_ints[b, i, AGENT_ROW] * N + agent_ints[b, i, AGENT_COL]
         kept = 0
         for n in range(pheromone_cells[b, 0]):
             cell = pheromone_cells[b, 1 + n]
-            value = pheromone[b * NN + cell] * ti.f32(EVAPORATION)
+            before = pheromone[b * NN + cell]
+            value = before * ti.f32(EVAPORATION)
             pheromone[b * NN + cell] = value
             if ti.static(SHOW_PHEROMONE):
-                level = ti.min(value, ti.f32(PHEROMONE_MAX))
-                # The level is never negative, so truncation is the floor.
-                state[b * 4 * NN + 3 * NN + cell] = ti.u8(
-                    ti.i32(level / ti.f32(PHEROMONE_MAX) * ti.f32(255.0) + ti.f32(0.5))
-                )
+                code = pheromone_code(value)
+                stale = code != pheromone_code(before)
+                for i in ti.static(range(U)):
+                    stale |= cell == here[i]
+                if stale:
+                    state[b * 4 * NN + 3 * NN + cell] = ti.u8(code)
             if value != 0.0:
-                pheromone_cells[b, 1 + kept] = cell
+                if kept != n:
+                    pheromone_cells[b, 1 + kept] = cell
                 kept += 1
         pheromone_cells[b, 0] = kept
 
@@ -605,13 +657,15 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         t = env_info[b, ENV_T]
         m = env_info[b, ENV_MAP]
         link = ti.Matrix.zero(ti.i32, U, U)
-        any_link, complete = 0, 1
+        any_link, complete, count = 0, 1, 0
         for i in ti.static(range(U)):
             for j in ti.static(range(U)):
                 if ti.static(i != j):
                     link[i, j] = ti.select(links[b, i, j] != 0, 1, 0)
                     any_link |= link[i, j]
                     complete &= link[i, j]
+                    count += link[i, j]
+        env_info[b, ENV_LINKS] = count  # one message per link (CommStrategy.cost's default)
         if any_link or ti.static(not MARKS_ARE_AGES):
             seeable = seeable_cells[m, 0]
             only_views = 0
@@ -644,12 +698,44 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         if ti.static(U > 1):
             env_info[b, ENV_SYNCED] = complete
 
+    @ti.func
+    def tally_env(b, max_steps, spec_reward, env_info: ti.template(), agent_ints: ti.template(),
+                  agent_floats: ti.template(), targets: ti.template(), reward: ti.template()):
+        """After a step's sensing: targets found so far, how the step left the
+        episode, and (``spec_reward``) SPEC's reward per agent."""
+        found = 0
+        for g in range(G):
+            if targets[b, g, TARGET_FOUND] == 1:
+                found += 1
+        env_info[b, ENV_FOUND] = found
+        end = END_RUNNING
+        if found == G:
+            end = END_TERMINATED
+        elif env_info[b, ENV_T] >= max_steps:
+            end = END_TRUNCATED
+        env_info[b, ENV_END] = end
+        if spec_reward:
+            for i in ti.static(range(U)):
+                # piloc.env.spec_reward, operation for operation in float32.
+                explore = ti.f32(0.5) * ti.f32(agent_ints[b, i, AGENT_REVEALED])
+                reexplore = ti.f32(0.1)
+                if agent_ints[b, i, AGENT_FOUND] <= 0:
+                    reexplore = ti.f32(0.01) * agent_floats[b, i, AGENT_REEXPLORE] - ti.f32(1.0)
+                collision = ti.f32(-3.0) * ti.f32(agent_ints[b, i, AGENT_COLLIDED])
+                before = agent_floats[b, i, AGENT_PHEROMONE_BEFORE]
+                drop = before - agent_floats[b, i, AGENT_PHEROMONE]
+                relative = ti.f32(0.0)
+                if before > 0:
+                    relative = drop / before
+                pheromone = ti.f32(0.1) * relative + ti.f32(0.1) * drop
+                reward[b, i] = explore + reexplore + collision + pheromone
+
     @ti.kernel
-    def step(actions: ints2, mask: bytes1, phases: ti.i32, limit: ti.i32, links: bytes3, pool: bytes1,
+    def step(actions: ints2, mask: bytes1, phases: ti.i32, limit: ti.i32, max_steps: ti.i32, links: bytes3, pool: bytes1,
              env_info: ints2, seeable_cells: ints2, agent_ints: ints3, agent_floats: floats3,
              history: ints4, targets: ints3, known: bytes1, last_seen: shorts1, pheromone: floats1,
              pheromone_cells: ints2, window: floats4, grid: bytes1, state: bytes1,
-             grid_words: words1, state_words: words1, live_words: ints3, live_flags: bytes3):
+             grid_words: words1, state_words: words1, live_words: ints3, live_flags: bytes3, reward: floats2):
         """The phases of a step that ``phases`` names (bits, see :data:`PHASE_MOVE` ...), one
         task per environment so its cells stay in cache from the move to the last time mark.
 
@@ -658,7 +744,9 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         linked when their squared distance is at most ``limit``.
         ``PHASE_SENSE``: phases 3-5, sensing, map exchange along ``links``, observations;
         with ``PHASE_STEPPING`` also evaporation, aging and target finding (not right
-        after a reset). One kernel for all of them compiles the sensing code once.
+        after a reset), then the tally (targets found, episode end against
+        ``max_steps``) and, with ``PHASE_SPEC_REWARD``, SPEC's reward.
+        One kernel for all of them compiles the sensing code once.
         """
         for b in range(mask.shape[0]):
             if mask[b] != 0:
@@ -678,7 +766,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                 if phases & PHASE_SENSE:
                     stepping = phases & PHASE_STEPPING
                     if stepping:
-                        evaporate_env(b, pheromone, pheromone_cells, state)
+                        evaporate_env(b, agent_ints, pheromone, pheromone_cells, state)
                         if ti.static(MARKS_ARE_AGES):
                             age_marks_env(b, env_info, seeable_cells, live_words, grid, state,
                                           grid_words, state_words)
@@ -686,5 +774,8 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                               last_seen, pheromone, window, grid, state, live_words, live_flags)
                     merge_observe_env(b, links, agent_ints, env_info, seeable_cells, known, last_seen, grid, state,
                                       live_words, live_flags)
+                    if stepping:
+                        tally_env(b, max_steps, phases & PHASE_SPEC_REWARD, env_info, agent_ints, agent_floats,
+                                  targets, reward)
 
     return types.SimpleNamespace(reset=reset, step=step)

@@ -138,7 +138,7 @@ class Simulator:
         map_names: optional names of the maps, for error messages.
 
     State tensors (all on ``self.device``; layouts in ``piloc.sim.kernels``):
-        ``env_info`` int32 [B, 6], ``agent_ints`` int32 [B, U, 5],
+        ``env_info`` int32 [B, 9], ``agent_ints`` int32 [B, U, 5],
         ``agent_floats`` float32 [B, U, 3], ``history`` int32 [B, U, H, 2],
         ``targets`` int32 [B, G, 3], ``known`` uint8 [B, U, N, N]
         (0 unknown, 1 free, 2 obstacle), ``last_seen`` int16 [B, U, N, N]
@@ -172,7 +172,7 @@ class Simulator:
         def zeros(*shape, dtype=torch.int32):
             return torch.zeros(shape, dtype=dtype, device=device)
 
-        self.env_info = zeros(B, 6)
+        self.env_info = zeros(B, 9)
         self.agent_ints = zeros(B, U, 5)
         self.agent_floats = zeros(B, U, 3, dtype=torch.float32)
         self.history = zeros(B, U, H, 2)
@@ -192,6 +192,10 @@ class Simulator:
         words = -(-N * N // 8)
         self.live_words = zeros(B, U + 1, 1 + words)
         self.live_flags = zeros(B, U + 1, words, dtype=torch.uint8)
+        # SPEC's reward of the last step, computed inside the step kernel when
+        # spec_reward is set (the env sets it when its reward is the default).
+        self.reward = zeros(B, U, dtype=torch.float32)
+        self.spec_reward = False
         self._no_override = torch.full((B,), -1, dtype=torch.int32, device=device)
         self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
 
@@ -199,9 +203,10 @@ class Simulator:
         # Flat views of the per-cell arrays, the layout the kernels index by hand.
         self._flat = {name: getattr(self, name).view(-1)
                       for name in ("pool", "known", "last_seen", "pheromone", "grid", "state")}
-        # 64-bit views for aging time marks eight at a time; a stand-in when
-        # planes do not start on 8-byte boundaries (the kernels then go bytewise).
-        for name in ("grid", "state"):
+        # 64-bit views for aging time marks eight at a time and for blanking
+        # planes at a reset; a stand-in when planes do not start on 8-byte
+        # boundaries (the kernels then go bytewise).
+        for name in ("grid", "state", "known", "last_seen", "pheromone"):
             words = self._flat[name].view(torch.int64) if (N * N) % 8 == 0 else zeros(1, dtype=torch.int64)
             self._flat[name + "_words"] = words
 
@@ -211,13 +216,14 @@ class Simulator:
         self._reset = BoundKernel(self.kernels.reset, [
             mask, self._no_override, f["pool"], self.free_cells, self.env_info, self.agent_ints,
             self.agent_floats, self.history, self.targets, f["known"], f["last_seen"], f["pheromone"],
-            self.pheromone_cells, f["grid"], f["state"], self.live_words, self.live_flags], varying=(0, 1))
+            self.pheromone_cells, f["grid"], f["state"], self.live_words, self.live_flags, f["known_words"],
+            f["last_seen_words"], f["pheromone_words"], f["grid_words"], f["state_words"]], varying=(0, 1))
         self.links = zeros(B, U, U, dtype=torch.uint8)
         self._step = BoundKernel(self.kernels.step, [
-            zeros(B, U), mask, 0, 0, self.links, f["pool"], self.env_info, self.seeable_cells,
+            zeros(B, U), mask, 0, 0, 0, self.links, f["pool"], self.env_info, self.seeable_cells,
             self.agent_ints, self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
             f["pheromone"], self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"],
-            f["state_words"], self.live_words, self.live_flags], varying=(0, 1, 2, 3, 4))
+            f["state_words"], self.live_words, self.live_flags, self.reward], varying=(0, 1, 2, 3, 4, 5))
 
     # ----------------------------------------------------------------- views
     @property
@@ -232,8 +238,20 @@ class Simulator:
 
     @property
     def targets_found(self) -> torch.Tensor:
-        """int32 [B] targets found so far this episode."""
-        return self.targets[..., K.TARGET_FOUND].sum(dim=1, dtype=torch.int32)
+        """int32 [B] targets found so far this episode (a view, counted by the last step)."""
+        return self.env_info[:, K.ENV_FOUND]
+
+    @property
+    def episode_end(self) -> torch.Tensor:
+        """int32 [B] how the last step left each episode (a view): ``kernels.END_RUNNING``
+        (0), ``END_TERMINATED`` (1, every target found) or ``END_TRUNCATED`` (2, the
+        step count reached ``config.max_steps`` with targets left)."""
+        return self.env_info[:, K.ENV_END]
+
+    @property
+    def link_count(self) -> torch.Tensor:
+        """int32 [B] links (off-diagonal, nonzero) of the last map exchange (a view)."""
+        return self.env_info[:, K.ENV_LINKS]
 
     def quantities(self) -> dict[str, torch.Tensor]:
         """What the last step measured per agent, for reward terms (views, [B, U]).
@@ -280,7 +298,7 @@ class Simulator:
             actions: int32 [B, U] in 0..3 (validated by the caller).
             mask: uint8 [B], nonzero for environments that step.
         """
-        self._step(actions, mask, K.PHASE_MOVE, 0, self.links)
+        self._step(actions, mask, K.PHASE_MOVE, 0, 0, self.links)
 
     def step_in_range(self, actions: torch.Tensor, mask: torch.Tensor, comm_range: float) -> torch.Tensor:
         """:meth:`move`, range links and :meth:`sense_and_observe` in one kernel launch.
@@ -293,8 +311,8 @@ class Simulator:
         Returns:
             uint8 [B, U, U] the links used (``self.links``, rewritten each call).
         """
-        phases = K.PHASE_MOVE | K.PHASE_RANGE_LINKS | K.PHASE_SENSE | K.PHASE_STEPPING
-        self._step(actions, mask, phases, range_limit(comm_range), self.links)
+        phases = K.PHASE_MOVE | K.PHASE_RANGE_LINKS | K.PHASE_SENSE | self._stepping_phases()
+        self._step(actions, mask, phases, range_limit(comm_range), self.config.max_steps, self.links)
         return self.links
 
     def sense_and_observe(self, links: torch.Tensor, mask: torch.Tensor, stepping: bool = True) -> None:
@@ -307,5 +325,19 @@ class Simulator:
             stepping: False right after a reset: targets are not found and
                 the fresh pheromone field does not evaporate.
         """
-        phases = K.PHASE_SENSE | (K.PHASE_STEPPING if stepping else 0)
-        self._step(self._no_actions, mask, phases, 0, links)
+        phases = K.PHASE_SENSE | (self._stepping_phases() if stepping else 0)
+        self._step(self._no_actions, mask, phases, 0, self.config.max_steps, links)
+
+    def sense_in_range(self, mask: torch.Tensor, comm_range: float, stepping: bool = False) -> torch.Tensor:
+        """:meth:`sense_and_observe` with the range graph as links, built by the kernel.
+
+        Used right after a reset (``stepping=False``) when the comm strategy's
+        links are the range graph: one launch, no link mask built in torch.
+        Returns ``self.links`` (rows of the masked environments rewritten).
+        """
+        phases = K.PHASE_RANGE_LINKS | K.PHASE_SENSE | (self._stepping_phases() if stepping else 0)
+        self._step(self._no_actions, mask, phases, range_limit(comm_range), self.config.max_steps, self.links)
+        return self.links
+
+    def _stepping_phases(self) -> int:
+        return K.PHASE_STEPPING | (K.PHASE_SPEC_REWARD if self.spec_reward else 0)
