@@ -12,10 +12,18 @@ that each size's resident memory is its own):
 * the peak resident memory of the process.
 
 Medians over ``--steps`` timed steps after ``--warmup`` steps, with uniform
-random actions on the real training maps; then the floor, measured right
-after in the same process. The machine's speed drifts by tens of percent
-between runs, so each size runs ``--repeats`` times and its row is the run
-with the median step/floor ratio, with every run's ratio beside it.
+random actions on the real training maps. The floor is timed in blocks
+that alternate with the steps' (10 steps, then 10 copies with one thread
+and 10 with all threads, into buffers of its own, and again), so that both
+medians come from the same stretch of a machine whose speed drifts, while
+steps still follow steps and copies copies, as they would alone. Between
+runs the speed drifts by tens of percent, so each size runs ``--repeats``
+times and its row is the run with the median step/floor ratio, with every
+run's ratio beside it.
+
+All environments start their episodes together, so the timed steps are
+episode steps ``warmup`` to ``warmup + steps``: later steps cost more (more
+cells seen, more pheromone to evaporate), which ``--warmup`` lets you time.
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ import time
 import numpy as np
 
 DEFAULT_SIZES = (1, 64, 1024, 16384)
+#: Steps, then copies of each thread setting, per block of the timing (see above).
+FLOOR_BLOCK = 10
 
 
 def median_seconds(function, repeats: int) -> float:
@@ -61,23 +71,38 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     actions = torch.randint(0, 4, (warmup + steps, batch, agents), generator=generator, dtype=torch.int32)
     for t in range(warmup):
         env.step(actions[t])
-    counter = iter(range(warmup, warmup + steps))
-    step_time = median_seconds(lambda: env.step(actions[next(counter)]), steps)
 
-    observation = env.observation
-    sources = [tensor.clone() for tensor in observation.values()]
+    # The floor: the observation's bytes copied once, into buffers of their own
+    # (the live ones are the simulator's state).
+    sources = [tensor.clone() for tensor in env.observation.values()]
+    targets = [torch.empty_like(tensor) for tensor in sources]
     floor_bytes = sum(tensor.numel() * tensor.element_size() for tensor in sources)
 
     def copy_once():
-        for target, source in zip(observation.values(), sources):
+        for target, source in zip(targets, sources):
             target.copy_(source)
 
-    # The fastest of one and all torch threads: on a shared 2-core machine a
-    # two-thread copy can wait on a busy core, which would flatter the ratio.
-    floor_time = float("inf")
-    for threads in sorted({1, os.cpu_count() or 1}):
-        torch.set_num_threads(threads)
-        floor_time = min(floor_time, median_seconds(copy_once, max(steps, 10)))
+    # Blocks of steps and of copies, alternating. The copy runs with one and
+    # with all torch threads and the faster is the floor: on a shared 2-core
+    # machine a two-thread copy can wait on a busy core, which would flatter
+    # the ratio. (Interleaving single steps and copies would time both with
+    # cold caches, each evicting the other's data.)
+    all_threads = os.cpu_count() or 1
+    step_times, copy_times = [], {threads: [] for threads in sorted({1, all_threads})}
+    for block_start in range(warmup, warmup + steps, FLOOR_BLOCK):
+        for t in range(block_start, min(block_start + FLOOR_BLOCK, warmup + steps)):
+            start = time.perf_counter()
+            env.step(actions[t])
+            step_times.append(time.perf_counter() - start)
+        for threads, times in copy_times.items():
+            torch.set_num_threads(threads)
+            for _ in range(FLOOR_BLOCK):
+                start = time.perf_counter()
+                copy_once()
+                times.append(time.perf_counter() - start)
+        torch.set_num_threads(all_threads)
+    step_time = float(np.median(step_times))
+    floor_time = min(float(np.median(times)) for times in copy_times.values())
 
     reference_batch = min(batch, reference_envs)
     reference = ReferenceWorld(config, maps.grids[:200])
