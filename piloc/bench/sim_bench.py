@@ -14,7 +14,7 @@ that each size's resident memory is its own):
 Medians over ``--steps`` timed steps after ``--warmup`` steps, with uniform
 random actions on the real training maps. The floor is timed in blocks
 that alternate with the steps' (10 steps, then 10 copies with one thread
-and 10 with all threads, into buffers of its own, and again), so that both
+and 10 with all threads, from the live buffers into a spare set, and again), so that both
 medians come from the same stretch of a machine whose speed drifts, while
 steps still follow steps and copies copies, as they would alone. Between
 runs the speed drifts by tens of percent, so each size runs ``--repeats``
@@ -72,9 +72,9 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     for t in range(warmup):
         env.step(actions[t])
 
-    # The floor: the observation's bytes copied once, into buffers of their own
-    # (the live ones are the simulator's state).
-    sources = [tensor.clone() for tensor in env.observation.values()]
+    # The floor: the observation's bytes copied once, from the live buffers
+    # (only read: they are the simulator's state) into one spare set.
+    sources = list(env.observation.values())
     targets = [torch.empty_like(tensor) for tensor in sources]
     floor_bytes = sum(tensor.numel() * tensor.element_size() for tensor in sources)
 
