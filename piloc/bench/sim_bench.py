@@ -9,12 +9,13 @@ that each size's resident memory is its own):
 * the floor: one plain torch copy of the bytes a step's observation holds
   (``grid`` + ``pheromone`` + ``state``), the least any step could cost
   (the faster of a one-thread and an all-threads copy);
-* the peak resident memory of the process.
+* the peak resident memory of the process while it steps (the floor's
+  buffers are allocated after it is read).
 
 Medians over ``--steps`` timed steps after ``--warmup`` steps, with uniform
 random actions on the real training maps. The floor is timed in blocks
 that alternate with the steps' (10 steps, then 10 copies with one thread
-and 10 with all threads, from the live buffers into a spare set, and again), so that both
+and 10 with all threads, from a snapshot into a spare set, and again), so that both
 medians come from the same stretch of a machine whose speed drifts, while
 steps still follow steps and copies copies, as they would alone. Between
 runs the speed drifts by tens of percent, so each size runs ``--repeats``
@@ -71,10 +72,22 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     actions = torch.randint(0, 4, (warmup + steps, batch, agents), generator=generator, dtype=torch.int32)
     for t in range(warmup):
         env.step(actions[t])
+    step_times = []
 
-    # The floor: the observation's bytes copied once, from the live buffers
-    # (only read: they are the simulator's state) into one spare set.
-    sources = list(env.observation.values())
+    def timed_steps(block_start):
+        for t in range(block_start, min(block_start + FLOOR_BLOCK, warmup + steps)):
+            start = time.perf_counter()
+            env.step(actions[t])
+            step_times.append(time.perf_counter() - start)
+
+    timed_steps(warmup)
+    # The simulator's peak memory, before the floor's buffers below exist.
+    peak_rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    # The floor: the observation's bytes copied once, from a snapshot into a
+    # spare set. (Copying from the live buffers, just written by the kernel's
+    # threads, measured up to twice as slow here, which would flatter the ratio.)
+    sources = [tensor.clone() for tensor in env.observation.values()]
     targets = [torch.empty_like(tensor) for tensor in sources]
     floor_bytes = sum(tensor.numel() * tensor.element_size() for tensor in sources)
 
@@ -88,12 +101,10 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     # the ratio. (Interleaving single steps and copies would time both with
     # cold caches, each evicting the other's data.)
     all_threads = os.cpu_count() or 1
-    step_times, copy_times = [], {threads: [] for threads in sorted({1, all_threads})}
+    copy_times = {threads: [] for threads in sorted({1, all_threads})}
     for block_start in range(warmup, warmup + steps, FLOOR_BLOCK):
-        for t in range(block_start, min(block_start + FLOOR_BLOCK, warmup + steps)):
-            start = time.perf_counter()
-            env.step(actions[t])
-            step_times.append(time.perf_counter() - start)
+        if block_start > warmup:  # the first block ran above
+            timed_steps(block_start)
         for threads, times in copy_times.items():
             torch.set_num_threads(threads)
             for _ in range(FLOOR_BLOCK):
@@ -112,7 +123,6 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     reference_time = median_seconds(lambda: reference.step(reference_actions[next(counter)]), 5)
     reference_time_per_env = reference_time / reference_batch
 
-    peak_rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
         "batch": batch,
         "agents": agents,
