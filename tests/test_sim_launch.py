@@ -40,19 +40,23 @@ def test_a_varying_argument_of_another_shape_is_refused(monkeypatch):
         env.sim.move(torch.zeros(4, 2, dtype=torch.int32), env.active)
 
 
+def in_lockstep(first: PilocEnv, second: PilocEnv, seed: int, steps: int):
+    """Reset both envs with ``seed`` and step them with the same random actions; yields both step outputs."""
+    first.reset(seed=seed)
+    second.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        actions = torch.from_numpy(rng.integers(0, 4, size=(first.batch_size, first.n_agents)))
+        yield first.step(actions), second.step(actions)
+
+
 def test_fused_range_step_matches_move_links_sense(monkeypatch):
     """A comm strategy with ``range_links`` takes the one-kernel step; results are the same."""
     fused, split = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=False)
     split.comm.range_links = None  # the same strategy, through move, links() and sense
     assert fused.comm.range_links == fused.config.comm_range
-    fused.reset(seed=5)
-    split.reset(seed=5)
-    rng = np.random.default_rng(1)
     linked_steps = 0
-    for _ in range(60):
-        actions = torch.from_numpy(rng.integers(0, 4, size=(4, 3)))
-        _, reward_fused, _, _, info_fused = fused.step(actions)
-        _, reward_split, _, _, info_split = split.step(actions)
+    for (_, reward_fused, _, _, info_fused), (_, reward_split, _, _, info_split) in in_lockstep(fused, split, 5, 60):
         assert torch.equal(reward_fused, reward_split)
         assert torch.equal(info_fused["messages"], info_split["messages"])
         linked_steps += int(info_fused["messages"].sum() > 0)
@@ -75,14 +79,10 @@ def test_the_kernel_tally_matches_the_torch_path(monkeypatch):
     fast, slow = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=False)
     slow.reward_fn = lambda quantities: spec_reward(quantities)  # not the default: computed in torch
     slow.comm = CountedInTorch(slow.config.comm_range, slow.config.map_size)
-    fast.reset(seed=8)
-    slow.reset(seed=8)
-    rng = np.random.default_rng(2)
     ends = 0
-    for _ in range(70):
-        actions = torch.from_numpy(rng.integers(0, 4, size=(4, 3)))
-        _, reward_fast, terminated_fast, truncated_fast, info_fast = fast.step(actions)
-        _, reward_slow, terminated_slow, truncated_slow, info_slow = slow.step(actions)
+    for fast_out, slow_out in in_lockstep(fast, slow, 8, 70):
+        _, reward_fast, terminated_fast, truncated_fast, info_fast = fast_out
+        _, reward_slow, terminated_slow, truncated_slow, info_slow = slow_out
         assert fast.sim.spec_reward and not slow.sim.spec_reward
         assert torch.equal(reward_fast, reward_slow)
         assert torch.equal(terminated_fast, terminated_slow) and torch.equal(truncated_fast, truncated_slow)

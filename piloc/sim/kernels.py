@@ -54,8 +54,8 @@ Here the same phases are arranged for speed:
 
 Packed layouts:
 
-* ``env_info`` int32 [B, 9]: map id, env seed (uint32 bits), episode, t,
-  targets found this step, 1 while all agents' maps are the same (set by a
+* ``env_info`` int32 [B, 8]: map id, env seed (uint32 bits), episode, t,
+  1 while all agents' maps are the same (set by a
   reset and by an exchange in which every agent hears every other), targets
   found so far, the last exchange's links (off-diagonal, nonzero), and how
   the last step left the episode (``END_*``: running, terminated: every
@@ -87,7 +87,7 @@ import taichi as ti
 from piloc.sim import hashing
 
 # Column indices of the packed layouts.
-ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_FOUND_NOW, ENV_SYNCED, ENV_FOUND, ENV_LINKS, ENV_END = range(9)
+ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_SYNCED, ENV_FOUND, ENV_LINKS, ENV_END = range(8)
 # ENV_END codes: how the last step left the episode.
 END_RUNNING, END_TERMINATED, END_TRUNCATED = 0, 1, 2
 AGENT_ROW, AGENT_COL, AGENT_COLLIDED, AGENT_REVEALED, AGENT_FOUND = range(5)
@@ -293,7 +293,6 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     m = ti.i32(hash4(seed, episode, ti.u32(0), ti.u32(MAP)) % ti.u32(n_maps))
                 env_info[b, ENV_MAP] = m
                 env_info[b, ENV_T] = 0
-                env_info[b, ENV_FOUND_NOW] = 0
                 env_info[b, ENV_FOUND] = 0
                 env_info[b, ENV_LINKS] = 0
                 env_info[b, ENV_END] = END_RUNNING
@@ -520,13 +519,14 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     total += value
             agent_floats[b, i, AGENT_PHEROMONE_BEFORE] = agent_floats[b, i, AGENT_PHEROMONE]
             agent_floats[b, i, AGENT_PHEROMONE] = total
-        found_now = 0
         if find_targets:
+            found = 0
             for g in range(G):
                 if targets[b, g, TARGET_FOUND] == 2:
                     targets[b, g, TARGET_FOUND] = 1
-                    found_now += 1
-        env_info[b, ENV_FOUND_NOW] = found_now
+                if targets[b, g, TARGET_FOUND] == 1:
+                    found += 1
+            env_info[b, ENV_FOUND] = found  # targets found so far
 
     @ti.func
     def pheromone_code(value) -> ti.i32:
@@ -700,16 +700,11 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
 
     @ti.func
     def tally_env(b, max_steps, spec_reward, env_info: ti.template(), agent_ints: ti.template(),
-                  agent_floats: ti.template(), targets: ti.template(), reward: ti.template()):
-        """After a step's sensing: targets found so far, how the step left the
-        episode, and (``spec_reward``) SPEC's reward per agent."""
-        found = 0
-        for g in range(G):
-            if targets[b, g, TARGET_FOUND] == 1:
-                found += 1
-        env_info[b, ENV_FOUND] = found
+                  agent_floats: ti.template(), reward: ti.template()):
+        """After a step's sensing (which counted the targets found so far): how the
+        step left the episode, and (``spec_reward``) SPEC's reward per agent."""
         end = END_RUNNING
-        if found == G:
+        if env_info[b, ENV_FOUND] == G:
             end = END_TERMINATED
         elif env_info[b, ENV_T] >= max_steps:
             end = END_TRUNCATED
@@ -776,6 +771,6 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                                       live_words, live_flags)
                     if stepping:
                         tally_env(b, max_steps, phases & PHASE_SPEC_REWARD, env_info, agent_ints, agent_floats,
-                                  targets, reward)
+                                  reward)
 
     return types.SimpleNamespace(reset=reset, step=step)

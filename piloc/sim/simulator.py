@@ -138,7 +138,7 @@ class Simulator:
         map_names: optional names of the maps, for error messages.
 
     State tensors (all on ``self.device``; layouts in ``piloc.sim.kernels``):
-        ``env_info`` int32 [B, 9], ``agent_ints`` int32 [B, U, 5],
+        ``env_info`` int32 [B, 8], ``agent_ints`` int32 [B, U, 5],
         ``agent_floats`` float32 [B, U, 3], ``history`` int32 [B, U, H, 2],
         ``targets`` int32 [B, G, 3], ``known`` uint8 [B, U, N, N]
         (0 unknown, 1 free, 2 obstacle), ``last_seen`` int16 [B, U, N, N]
@@ -172,7 +172,7 @@ class Simulator:
         def zeros(*shape, dtype=torch.int32):
             return torch.zeros(shape, dtype=dtype, device=device)
 
-        self.env_info = zeros(B, 9)
+        self.env_info = zeros(B, 8)
         self.agent_ints = zeros(B, U, 5)
         self.agent_floats = zeros(B, U, 3, dtype=torch.float32)
         self.history = zeros(B, U, H, 2)
