@@ -32,15 +32,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _verbatim_tail(argv: list[str], words: tuple[str, ...]) -> list[str]:
+    """Everything after the command words ``words`` in ``argv``, in its order."""
+    for start in range(len(argv) - len(words) + 1):
+        if tuple(argv[start:start + len(words)]) == words:
+            return argv[start + len(words):]
+    raise ValueError(f"command words {' '.join(words)} not found in {argv}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args, extra = parser.parse_known_args(argv)
-    if extra:
+    passthrough = getattr(args, "passthrough", None)
+    if passthrough:
+        # Commands that forward their arguments verbatim get them in the order
+        # they were typed: argparse would split options from the values after them.
+        args.overrides = _verbatim_tail(argv, passthrough)
+    elif extra:
         # Overrides may follow options (``piloc train piloc --run-dir r train=tiny``);
         # commands that take them say so with ``overrides``.
         words = next((name for name in ("overrides", "config") if isinstance(getattr(args, name, None), list)), None)
-        passthrough = getattr(args, "passthrough", False)  # commands that forward options verbatim
-        if words is None or (any(word.startswith("-") for word in extra) and not passthrough):
+        if words is None or any(word.startswith("-") for word in extra):
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
         setattr(args, words, getattr(args, words) + extra)
     try:

@@ -32,29 +32,43 @@ def test_window_patches_are_3x3_padded_patches():
     torch.testing.assert_close(patches[1, 0, 5 * 11 + 0], padded[1, 0, 5:8, 0:3].reshape(9))
 
 
-def reference_encoder(encoder: MapEncoder, maps: torch.Tensor, kernel: int, stride: int, padding: int):
-    """The encoder written with plain NCHW convs, pooling and FC layers."""
-    c1 = encoder.first.weight.shape[0]
-    weight = encoder.first.weight.reshape(c1, maps.shape[1], kernel, kernel) * encoder.input_scale
-    x = F.relu(F.conv2d(maps.float(), weight, encoder.first.bias, stride=stride, padding=padding))
-    x = F.relu(F.max_pool2d(encoder.second(x), 2, ceil_mode=True))                # [K, C, p, p]
+def reference_encoder(encoder: MapEncoder, maps: torch.Tensor, patch: int):
+    """The encoder written with plain NCHW convs on the map, pooling and FC layers."""
+    channels = maps.shape[1]
+    convs = list(encoder.convs)
+    if patch == 1:  # a 3x3 conv, its weights in a Linear
+        weight = encoder.first.weight.reshape(-1, channels, 3, 3)
+        bias, stride, padding = encoder.first.bias, 1, 1
+    else:  # a 3x3 conv over the patch grid is a (3*patch)-wide conv with stride patch on the map
+        head = convs.pop(0)
+        out = head.weight.shape[0]
+        # s2d channel (c, i, j) at grid offset (di, dj) is map cell (di*patch + i, dj*patch + j) of channel c.
+        weight = head.weight.reshape(out, channels, patch, patch, 3, 3).permute(0, 1, 4, 2, 5, 3)
+        weight = weight.reshape(out, channels, 3 * patch, 3 * patch)
+        bias, stride, padding = head.bias, patch, patch
+        side = maps.shape[-1] // patch * patch
+        maps = maps[..., :side, :side]  # cells past the last whole patch are not read
+    x = F.conv2d(maps.float() * encoder.input_scale, weight, bias, stride=stride, padding=padding)
+    for layer in convs:
+        x = layer(F.relu(x))
+    x = F.relu(F.max_pool2d(x, 2, ceil_mode=True))                                 # [K, C, p, p]
     x = x.flatten(2)                                                               # [K, C, P]
     x = F.relu(encoder.mix_channels(x.transpose(1, 2)))                            # [K, P, C']
     x = F.relu(encoder.mix_positions(x.transpose(1, 2)))                           # [K, C', P']
     return x.flatten(1)
 
 
-@pytest.mark.parametrize("patch, size", [(4, 60), (4, 14), (1, 11)])
-def test_the_map_encoder_matches_plain_convolutions_forward_and_backward(patch, size):
+@pytest.mark.parametrize("patch, size, channels", [(4, 60, (6,)), (4, 14, (6,)), (4, 60, (6, 10)), (2, 12, (5, 4, 6)),
+                                                   (1, 11, (6, 10)), (1, 11, (6,))])
+def test_the_map_encoder_matches_plain_convolutions_forward_and_backward(patch, size, channels):
     torch.manual_seed(0)
-    encoder = MapEncoder(2, size, patch, (6, 10), 7, 5)
+    encoder = MapEncoder(2, size, patch, channels, 7, 5)
     maps = torch.randint(0, 256, (4, 2, size, size), dtype=torch.uint8)
     fast = encoder(cut_patches(maps, patch))
     fast.square().sum().backward()
     fast_grads = [p.grad.clone() for p in encoder.parameters()]
     encoder.zero_grad()
-    kernel, stride, padding = (3, 1, 1) if patch == 1 else (patch, patch, 0)
-    slow = reference_encoder(encoder, maps, kernel, stride, padding)
+    slow = reference_encoder(encoder, maps, patch)
     slow.square().sum().backward()
     torch.testing.assert_close(fast, slow, rtol=1e-4, atol=1e-5)
     for got, expected in zip(fast_grads, (p.grad for p in encoder.parameters())):

@@ -329,6 +329,16 @@ def test_the_benchmark_reports_the_median_run_and_lists_them_all():
     assert "| update / matmul | 37% | >= 35% | met |" in table
 
 
+def test_the_bench_command_forwards_its_options_in_the_order_typed(monkeypatch):
+    from piloc.cli import main
+    from piloc.train import bench
+
+    seen = []
+    monkeypatch.setattr(bench, "main", lambda argv: seen.append(list(argv)) or 0)
+    assert main(["bench", "train", "--repeats", "2", "train.seed=3", "--updates", "5"]) == 0
+    assert seen == [["--repeats", "2", "train.seed=3", "--updates", "5"]]
+
+
 def test_training_runs_without_the_pheromone_observation(tmp_path):
     import dataclasses
 

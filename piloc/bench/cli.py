@@ -15,7 +15,7 @@ def add_commands(subparsers) -> None:
     train = groups.add_parser("train", help="MAPPO training: speed, time shares, FLOP rate vs a dense matmul",
                               add_help=False)
     train.add_argument("overrides", nargs="*", help="passed to python -m piloc.train.bench (try --help)")
-    train.set_defaults(handler=_train_bench, passthrough=True)
+    train.set_defaults(handler=_train_bench, passthrough=("bench", "train"))
 
 
 def _train_bench(args) -> int:

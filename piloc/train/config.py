@@ -20,14 +20,16 @@ class NetworkConfig:
     #: Side of the square patches the first convolution reads (kernel = stride).
     #: 4 turns a 60x60 map into 15x15 features; 1 means a 3x3 stride-1 first conv.
     patch: int = 4
-    #: Output channels of the first and second convolution of each map encoder.
-    conv_channels: tuple[int, int] = (16, 48)
+    #: Output channels of each map encoder's convolutions, in order (at least one).
+    #: The first reads the patch grid: a (3*patch)-wide conv with stride ``patch``.
+    conv_channels: tuple[int, ...] = (32,)
     #: Width of the FC layer applied along the channel axis of the conv features.
     mixed_channels: int = 32
     #: Width of the FC layer applied along the (transposed) position axis.
     mixed_positions: int = 16
-    #: Conv channels of the pheromone-window encoder (11x11 input, no patching).
-    pheromone_channels: tuple[int, int] = (16, 16)
+    #: Conv channels of the pheromone-window encoder (11x11 input, no patching;
+    #: 3x3 stride-1 convs), in order (at least one).
+    pheromone_channels: tuple[int, ...] = (16, 16)
     #: Position-axis FC width of the pheromone encoder.
     pheromone_positions: int = 8
     #: Hidden width of the actor and critic output heads (one ReLU layer each).
@@ -50,8 +52,8 @@ class NetworkConfig:
                 raise ValueError(f"train.network.{key}={getattr(self, key)} must be at least 1")
         for key in ("conv_channels", "pheromone_channels"):
             value = tuple(getattr(self, key))
-            if len(value) != 2 or min(value) < 1:
-                raise ValueError(f"train.network.{key}={list(value)} must be two positive channel counts")
+            if len(value) < 1 or min(value) < 1:
+                raise ValueError(f"train.network.{key}={list(value)} must be one or more positive channel counts")
         return self
 
 

@@ -180,48 +180,69 @@ def window_patches(window: torch.Tensor) -> torch.Tensor:
 
 
 class MapEncoder(nn.Module):
-    """First conv (a matmul on prepared patches), 3x3 conv, max-pool; FC along channels, FC along positions.
+    """3x3 convs over the patch grid, max-pool; FC along channels, FC along positions.
+
+    The first conv of a ``patch`` = k > 1 encoder is a 3x3 conv over the grid
+    of k x k patches, whose channels are the patches' cells (the prepared
+    input, :func:`cut_patches`): on the map that is one 3k x 3k conv with
+    stride k and padding k. Its input needs no gradient, so its backward pass
+    is the weight gradient alone. With ``patch == 1`` the first conv is a 3x3
+    stride-1 conv on the map itself, run as a matmul on its prepared 3x3
+    patches (:func:`window_patches`). Every further conv is 3x3 stride 1.
 
     Args:
         in_channels: channels of the input map.
         size: side of the (square) input.
-        patch: first conv kernel and stride; 1 means a 3x3 stride-1 conv
-            (:func:`first_conv_shape`).
-        channels: output channels of the two convs.
+        patch: first conv stride (see above).
+        channels: output channels of each conv, in order (at least one).
         mixed_channels, mixed_positions: widths of the two FC layers.
         input_scale: multiplies the raw input (1/255 for uint8 maps, 1/P_max
             for pheromone); folded into the first conv's weights.
     """
 
-    def __init__(self, in_channels: int, size: int, patch: int, channels: tuple[int, int],
+    def __init__(self, in_channels: int, size: int, patch: int, channels: tuple[int, ...],
                  mixed_channels: int, mixed_positions: int, input_scale: float = 1.0 / 255.0):
         super().__init__()
         self.input_scale = float(input_scale)
-        c1, c2 = channels
         kernel, self.side = first_conv_shape(size, patch)
         self.in_features = in_channels * kernel * kernel
-        # Weight [c1, C*k*k], columns in cut_patches' order.
-        self.first = _init(nn.Linear(self.in_features, c1))
-        self.second = _init(nn.Conv2d(c1, c2, kernel_size=3, padding=1))
+        # patch == 1: weight [c, C*3*3], columns in cut_patches' order.
+        self.first = _init(nn.Linear(self.in_features, channels[0])) if patch == 1 else None
+        widths = [self.in_features, *channels] if patch > 1 else list(channels)
+        self.convs = nn.ModuleList(_init(nn.Conv2d(a, b, kernel_size=3, padding=1))
+                                   for a, b in zip(widths[:-1], widths[1:]))
         self.pooled_side = -(-self.side // 2)  # max-pool 2x2, ceil mode
         self.positions = self.pooled_side * self.pooled_side
-        self.conv_channels = c2
-        self.mix_channels = _init(nn.Linear(c2, mixed_channels))
+        self.conv_channels = channels[-1]
+        self.mix_channels = _init(nn.Linear(channels[-1], mixed_channels))
         self.mix_positions = _init(nn.Linear(self.positions, mixed_positions))
         self.out_features = mixed_channels * mixed_positions
 
     def conv(self, patches: torch.Tensor) -> torch.Tensor:
-        """The convs and pooling: float [K, Q, in_features] -> float [K, P, c2], P = pooled positions.
+        """The convs and pooling: float [K, Q, in_features] -> float [K, P, C], P = pooled positions.
 
         Args:
             patches: from :func:`cut_patches`; may be a column slice of a wider
                 tensor (rows need not be contiguous).
         """
         k = patches.shape[0]
-        x = _linear_relu(patches, self.first.weight * self.input_scale, self.first.bias)  # [K, Q, c1]
-        # [K, side, side, c1] viewed as NCHW is channels-last memory: no copy.
+        convs = list(self.convs)
+        if self.first is not None:
+            x = _linear_relu(patches, self.first.weight * self.input_scale, self.first.bias)  # [K, Q, c1]
+        else:
+            x = patches.reshape(k, self.side * self.side, self.in_features)
+        # [K, side, side, c] viewed as NCHW is channels-last memory: no copy,
+        # and the memory format in which oneDNN's convs and max-pool are fast.
         x = x.view(k, self.side, self.side, -1).permute(0, 3, 1, 2)
-        x = F.max_pool2d(self.second(x), 2, ceil_mode=True).relu_()                     # [K, c2, p, p]
+        if self.first is None:
+            head = convs.pop(0)
+            x = F.conv2d(x, head.weight * self.input_scale, head.bias, padding=1)
+            x = x.relu_() if convs else x
+        for index, layer in enumerate(convs):
+            x = layer(x)
+            if index < len(convs) - 1:
+                x = x.relu_()
+        x = F.max_pool2d(x, 2, ceil_mode=True).relu_()                                 # [K, C, p, p]
         return x.permute(0, 2, 3, 1).reshape(k, self.positions, -1)
 
     def mix(self, x: torch.Tensor) -> torch.Tensor:
@@ -259,7 +280,7 @@ class LocalEncoder(nn.Module):
         self.pheromone = None
         if window is not None:
             self.pheromone = MapEncoder(1, window, 1, tuple(cfg.pheromone_channels),
-                                        cfg.pheromone_channels[1], cfg.pheromone_positions,
+                                        cfg.pheromone_channels[-1], cfg.pheromone_positions,
                                         input_scale=1.0 / pheromone_scale)
             self.out_features += self.pheromone.out_features
 
@@ -316,7 +337,7 @@ class Critic(nn.Module):
             features += self.state_encoder.out_features
             # Which agent a value is for: a learned vector added to the state
             # features at the agent's own cell of the pooled feature grid.
-            self.agent_embedding = nn.Parameter(torch.ones(cfg.conv_channels[1]))
+            self.agent_embedding = nn.Parameter(torch.ones(cfg.conv_channels[-1]))
             self.cell_size = -(-size // self.state_encoder.pooled_side)
         if cfg.critic_input in ("local", "state+local"):
             self.local_encoder = LocalEncoder(size, window, pheromone_scale, cfg)
