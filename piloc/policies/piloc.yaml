@@ -87,8 +87,7 @@ train:
   network:
     patch: 4
     conv_channels:
-    - 16
-    - 48
+    - 32
     mixed_channels: 32
     mixed_positions: 16
     pheromone_channels:

@@ -4,29 +4,33 @@ One actor and one critic, each shared by all agents. Shapes below use the
 defaults (:class:`~piloc.train.config.NetworkConfig`) on a 60x60 world, with
 ``M`` agent-samples and ``E`` environment-samples (``M = E * U``).
 
-The network reads *prepared inputs* (:meth:`ActorCritic.prepare`): float32
-patches cut from the uint8 maps once per sample, so that the first
-convolution is one matrix product. The trainer prepares each observation
-once in the rollout, for the rollout's own forward pass, and keeps the
-prepared tensors for every epoch of the update (``piloc.train.mappo``).
+The network reads *prepared inputs* (:meth:`ActorCritic.prepare`): the uint8
+maps cut once per sample into float32 4x4 patches, the map seen as a 15x15
+grid whose channels are the patches' cells ("space to depth"). The trainer
+prepares each observation once in the rollout, for the rollout's own
+forward pass, and keeps the prepared tensors for every epoch of the update
+(``piloc.train.mappo``).
 
 Map encoder (one per input map; the paper's "convolutional module" then
 "feature extraction module")::
 
     uint8 [M, 2, 60, 60]  map + position trail
-    -> patches float [M, 225, 2*4*4]        (prepare: 4x4 patches, stride 4)
-    conv 4x4 stride 4 as a matmul, ReLU     -> [M, 16, 15, 15]
-    conv 3x3 pad 1                          -> [M, 48, 15, 15]
-    max-pool 2x2 (ceil), ReLU               -> [M, 48,  8,  8]
-    reshape to positions x channels         -> [M, 64, 48]
-    FC along channels (48 -> 32), ReLU      -> [M, 64, 32]
+    -> patch grid float [M, 225, 2*4*4]     (prepare: 4x4 patches, stride 4)
+    conv 3x3 pad 1 over the patch grid      -> [M, 32, 15, 15]
+       (on the map: a 12x12 conv, stride 4, padding 4)
+    max-pool 2x2 (ceil), ReLU               -> [M, 32,  8,  8]
+    reshape to positions x channels         -> [M, 64, 32]
+    FC along channels (32 -> 32), ReLU      -> [M, 64, 32]
     transpose, FC along positions (64 -> 16), ReLU -> [M, 32, 16] -> flatten 512
 
-Pheromone encoder: the same on the 11x11 window (raw pheromone / P_max), its
-first conv a 3x3 stride-1 one: [M, 121, 9] patches -> 16 -> conv 16 ->
-pool [M, 16, 6, 6] -> FC channels 16 -> FC positions 36 -> 8 -> 128
-features. It is left out when the observation has no ``pheromone`` key (the
-"-ph" ablation).
+``conv_channels`` lists the convs: more entries add 3x3 stride-1 convs (with
+ReLUs between) over the patch grid before the pooling.
+
+Pheromone encoder: the same on the 11x11 window (raw pheromone / P_max)
+without patches: a 3x3 conv as a matmul on prepared 3x3 patches [M, 121, 9]
+-> 16, ReLU, a 3x3 conv -> 16, pool [M, 16, 6, 6] -> FC channels 16 -> FC
+positions 36 -> 8 -> 128 features. It is left out when the observation has
+no ``pheromone`` key (the "-ph" ablation).
 
 Actor (integration module = channel concatenation, then the output layer)::
 
@@ -36,10 +40,10 @@ Actor (integration module = channel concatenation, then the output layer)::
 Critic, by ``critic_input``:
 
 * ``"state"`` (CTDE, the default): the global state uint8 [E, 4, 60, 60]
-  through a map encoder's convs once per *environment* (-> [E, 64, 48]);
+  through a map encoder's conv and pool once per *environment* (-> [E, 64, 32]);
   each agent then adds a learned vector at its own cell of the 8x8 grid and
   runs the two FC layers itself, so per-agent rewards get per-agent values
-  while the costly convs are shared by the agents of one environment.
+  while the costly conv is shared by the agents of one environment.
   -> 512 features.
 * ``"local"`` (IPPO): the agent's own observation through its own encoders
   (separate weights from the actor's) -> 1152 features; ``state`` is never read.
@@ -54,28 +58,31 @@ another FC layer along the new axis". Here the first FC runs along the
 channels, the second along the positions.
 
 Why this layout (measured with 2 torch threads on the project's CPU, where a
-2048x2048 float32 matmul runs at about 230 GFLOP/s and memory moves at
+2048x2048 float32 matmul runs at about 240 GFLOP/s and memory moves at
 about 20 GB/s):
 
 * A conv stack at full 60x60 resolution costs about 10x more than this
-  whole encoder; the 4x4 stride-4 first conv brings the maps to 15x15.
-* Its patches do not overlap, so cutting them is one strided copy, which
-  also turns the uint8 codes into floats; the conv is then a matmul whose
-  output is already channels-last, the memory format in which oneDNN's
-  3x3 conv and the max-pool are fast. No layout copy is left in the
-  forward pass, and the update reads the prepared patches instead of
-  converting the maps again in every epoch.
-* The 3x3 conv runs *before* the pooling, at 15x15: it is the one layer
-  that reaches half the matmul rate, so most of the network's FLOPs are
-  spent there, while the pooling, ReLUs and small FC layers, bound by
-  memory, stay a small part of the time.
+  whole encoder; reading the map as a 15x15 grid of 4x4 patches does the
+  work at 15x15.
+* The patches do not overlap, so cutting them is one strided copy, which
+  also turns the uint8 codes into floats; the patch grid is then already
+  channels-last, the memory format in which oneDNN's conv and max-pool
+  are fast. No layout copy is left in the forward pass, and the update
+  reads the prepared patches instead of converting the maps in every epoch.
+* The first conv reads data, not another layer's output, so its backward
+  pass is the weight gradient alone, and the conv runs with 32 input
+  channels, where oneDNN comes closest to the matmul rate. An earlier
+  layout (a 4x4 stride-4 conv as a matmul, ReLU, then a 3x3 conv) spent a
+  third of the update in the thin first layer's memory-bound passes and the
+  3x3 conv's input gradient; this one reaches 44-45% of the matmul rate in
+  the update against 26-39% (``docs/explanation/performance.md``).
+* The pooling, ReLUs and small FC layers are bound by memory and stay a
+  small part of the time.
 
-Forward FLOPs per agent-sample (:func:`flops_per_sample`): about 8.1 M for
-the actor and 2.2 M for the critic, whose convs are shared by the U agents
-of an environment; about 30 MFLOP forward and backward together. The 48
-channels of the 3x3 conv (rather than 32) are where extra width costs the
-least: measured, they raise the update's rate from about 30% to about 38% of
-the matmul rate for 40% more FLOPs.
+Forward FLOPs per agent-sample (:func:`flops_per_sample`): about 9.6 M for
+the actor and 4.5 M for the critic, whose conv is shared by the U agents of
+an environment; about 30 MFLOP forward and backward together (260 k
+parameters).
 ``piloc bench train`` measures the rates.
 """
 
