@@ -1,5 +1,7 @@
 """Bound kernel launches against Taichi's public call path."""
 
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -93,3 +95,14 @@ def test_the_kernel_tally_matches_the_torch_path(monkeypatch):
         assert torch.equal(fast.episode_return, slow.episode_return)
         ends += int((terminated_fast | truncated_fast).sum())
     assert ends >= 4, "the rollout should cross auto-resets"
+
+
+def test_the_simulator_times_its_kernel_launches():
+    env = PilocEnv(WorldConfig(), load_dungeon("train"), batch_size=4)
+    env.reset(seed=0)
+    before = env.sim.kernel_seconds
+    start = time.perf_counter()
+    env.step(torch.zeros((4, 2), dtype=torch.int64))
+    elapsed = time.perf_counter() - start
+    spent = env.sim.kernel_seconds - before
+    assert 0 < spent < elapsed, "the step's kernels take part of env.step, never more"

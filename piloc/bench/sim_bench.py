@@ -3,7 +3,14 @@
 ``piloc bench sim`` measures, for each batch size, in a fresh process (so
 that each size's resident memory is its own):
 
-* the Taichi step with observation building, in agent-steps per second;
+* the Taichi step with observation building, in agent-steps per second:
+  the time of the simulator's kernel launches inside each ``env.step``
+  (``Simulator.kernel_seconds``; one launch per step with range comm, plus
+  the resets of finished episodes), which is the world step the numpy
+  reference's ``step`` is compared with;
+* the whole ``env.step`` beside it: the kernels plus the env's torch
+  bookkeeping (action checks, rewards and comm costs where plugins compute
+  them, episode sums, ends, auto-reset) and any plugin's own work;
 * the numpy reference's step (on at most ``--reference-envs`` environments:
   it loops over environments in Python, so its time is linear in ``B``);
 * the floor: one plain torch copy of the bytes a step's observation holds
@@ -72,13 +79,15 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     actions = torch.randint(0, 4, (warmup + steps, batch, agents), generator=generator, dtype=torch.int32)
     for t in range(warmup):
         env.step(actions[t])
-    step_times = []
+    step_times, kernel_times = [], []
 
     def timed_steps(block_start):
         for t in range(block_start, min(block_start + FLOOR_BLOCK, warmup + steps)):
+            kernels_before = env.sim.kernel_seconds
             start = time.perf_counter()
             env.step(actions[t])
             step_times.append(time.perf_counter() - start)
+            kernel_times.append(env.sim.kernel_seconds - kernels_before)
 
     timed_steps(warmup)
     # The simulator's peak memory, before the floor's buffers below exist.
@@ -112,7 +121,8 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
                 copy_once()
                 times.append(time.perf_counter() - start)
         torch.set_num_threads(all_threads)
-    step_time = float(np.median(step_times))
+    env_step_time = float(np.median(step_times))
+    step_time = float(np.median(kernel_times))  # the Taichi step: the simulator's kernels in env.step
     floor_time = min(float(np.median(times)) for times in copy_times.values())
 
     reference_batch = min(batch, reference_envs)
@@ -129,6 +139,9 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
         "variant": extra or "bare",
         "step_ms": step_time * 1e3,
         "agent_steps_per_s": batch * agents / step_time,
+        "env_step_ms": env_step_time * 1e3,
+        "env_agent_steps_per_s": batch * agents / env_step_time,
+        "env_step_over_floor": env_step_time / floor_time,
         "reference_envs": reference_batch,
         "reference_agent_steps_per_s": agents / reference_time_per_env,
         "floor_ms": floor_time * 1e3,
@@ -152,15 +165,18 @@ def _build_env(config, maps, batch, extra):
 
 def format_table(rows: list[dict]) -> str:
     header = (
-        "| B | variant | step (ms) | agent-steps/s | reference agent-steps/s | floor (ms) | "
-        "step / floor (runs) | Taichi / reference | peak RSS (MB) |"
+        "| B | variant | Taichi step (ms) | agent-steps/s | env.step (ms) | env.step agent-steps/s | "
+        "reference agent-steps/s | floor (ms) | Taichi step / floor (runs) | env.step / floor | "
+        "Taichi / reference | peak RSS (MB) |"
     )
-    lines = [header, "|" + "---|" * 9]
+    lines = [header, "|" + "---|" * 12]
     for row in rows:
         lines.append(
             f"| {row['batch']} | {row['variant']} | {row['step_ms']:.2f} | {row['agent_steps_per_s']:,.0f} | "
+            f"{row['env_step_ms']:.2f} | {row['env_agent_steps_per_s']:,.0f} | "
             f"{row['reference_agent_steps_per_s']:,.0f} (on {row['reference_envs']} envs) | "
             f"{row['floor_ms']:.3f} | {row['step_over_floor']:.1f}x ({_runs(row)}) | "
+            f"{row['env_step_over_floor']:.1f}x | "
             f"{row['taichi_over_reference']:,.0f}x | {row['peak_rss_mb']:,.0f} |"
         )
     return "\n".join(lines)
@@ -203,7 +219,8 @@ def run(args: argparse.Namespace) -> int:
             row = combine_runs(runs)
             rows.append(row)
             print(f"B={batch} {row['variant']}: {row['agent_steps_per_s']:,.0f} agent-steps/s, "
-                  f"step/floor {row['step_over_floor']:.2f}x (runs: "
+                  f"Taichi step/floor {row['step_over_floor']:.2f}x, env.step/floor "
+                  f"{row['env_step_over_floor']:.2f}x (runs: "
                   f"{', '.join(f'{r:.2f}' for r in row['step_over_floor_runs'])})", file=sys.stderr)
     print(f"Machine: {machine_line()}")
     print(format_table(rows))
@@ -221,7 +238,7 @@ def combine_runs(runs: list[dict]) -> dict:
     run whole (its step, floor and ratio belong together) and lists every
     run's ratio beside it.
     """
-    ordered = sorted(runs, key=lambda run: run["step_over_floor"])
+    ordered = sorted(runs, key=lambda run: run["step_over_floor"])  # the Taichi step's ratio
     row = dict(ordered[len(ordered) // 2])  # the upper middle for an even count: no flattering
     row["step_over_floor_runs"] = [run["step_over_floor"] for run in runs]
     row["agent_steps_per_s_runs"] = [run["agent_steps_per_s"] for run in runs]

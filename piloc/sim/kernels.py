@@ -32,8 +32,10 @@ Here the same phases are arranged for speed:
     below 250 (255, never seen, stays). That runs eight codes at a time on
     64-bit words, over only the words the plane has written a mark to this
     episode (``live_words``; a word is listed when sensing or a merge first
-    writes to it). Sensing writes code 0 where it looks, a merge the code of
-    the later step it brings. With any other rate the codes are rebuilt
+    writes to it). While all agents' maps are the same (``ENV_SYNCED``),
+    every plane holds the global state's codes, so those are aged once and
+    stored to all planes. Sensing writes code 0 where it looks, a merge the
+    code of the later step it brings. With any other rate the codes are rebuilt
     from ``last_seen`` over the map's *seeable* cells each step (free cells
     and obstacles with a free 8-neighbour; nothing else is ever in view).
   - The map exchange visits only cells where the agents' maps can differ:
@@ -592,12 +594,30 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     bytes_[cell] = code + ti.u8(1)
 
     @ti.func
+    def aged(word):
+        """Eight mark codes one step older (see :func:`age_plane`)."""
+        x = ti.cast(word, ti.u64)
+        carry = (x & ti.u64(0x7F7F7F7F7F7F7F7F)) + ti.u64(0x0606060606060606)
+        saturated = (x & carry & ti.u64(0x8080808080808080)) >> ti.u64(7)
+        return ti.cast(x + (saturated ^ ti.u64(0x0101010101010101)), ti.i64)
+
+    @ti.func
     def age_marks_env(b, env_info: ti.template(), seeable_cells: ti.template(), live_words: ti.template(),
                       grid: ti.template(), state: ti.template(), grid_words: ti.template(), state_words: ti.template()):
         m = env_info[b, ENV_MAP]
-        for i in ti.static(range(U)):
-            age_plane(b, i, m, seeable_cells, live_words, grid_words, grid, (b * U + i) * 3 * NN + NN)
-        age_plane(b, U, m, seeable_cells, live_words, state_words, state, b * 4 * NN + NN)
+        if ti.static(LIVE) and env_info[b, ENV_SYNCED] != 0:
+            # All agents' maps are the same, so every mark plane holds the
+            # global state's codes (its union): age those once, store them to all.
+            for n in range(1, 1 + live_words[b, U, 0]):
+                w = live_words[b, U, n]
+                word = aged(state_words[(b * 4 * NN + NN) // 8 + w])
+                state_words[(b * 4 * NN + NN) // 8 + w] = word
+                for i in ti.static(range(U)):
+                    grid_words[((b * U + i) * 3 * NN + NN) // 8 + w] = word
+        else:
+            for i in ti.static(range(U)):
+                age_plane(b, i, m, seeable_cells, live_words, grid_words, grid, (b * U + i) * 3 * NN + NN)
+            age_plane(b, U, m, seeable_cells, live_words, state_words, state, b * 4 * NN + NN)
 
     @ti.func
     def merge_cell(b, cell, t, link, any_link, known: ti.template(), last_seen: ti.template(),

@@ -19,6 +19,7 @@ results never depend on which path ran (``tests/test_sim_launch.py``).
 from __future__ import annotations
 
 import os
+import time
 from typing import Sequence
 
 import torch
@@ -45,6 +46,9 @@ class BoundKernel:
         self._varying = tuple(varying)
         self._samples = {i: _signature(self._args[i]) for i in self._varying}
         self._bound = None if os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1" else _bind(kernel, self._args)
+        #: Wall time spent in calls, in seconds (launch and, on the CPU, where
+        #: launches return when the kernel is done, its execution).
+        self.seconds = 0.0
 
     @property
     def is_bound(self) -> bool:
@@ -52,6 +56,13 @@ class BoundKernel:
         return self._bound is not None
 
     def __call__(self, *values) -> None:
+        start = time.perf_counter()
+        try:
+            self._launch(values)
+        finally:
+            self.seconds += time.perf_counter() - start
+
+    def _launch(self, values) -> None:
         if len(values) != len(self._varying):
             raise TypeError(f"expected {len(self._varying)} varying arguments, got {len(values)}")
         for position, value in zip(self._varying, values):

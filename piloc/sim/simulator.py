@@ -225,6 +225,17 @@ class Simulator:
             f["pheromone"], self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"],
             f["state_words"], self.live_words, self.live_flags, self.reward], varying=(0, 1, 2, 3, 4, 5))
 
+    @property
+    def kernel_seconds(self) -> float:
+        """Wall time this simulator's kernels have taken since it was built, in seconds.
+
+        Each launch is timed from call to return. On the CPU a launch returns
+        when its kernel is done, so this is the simulator's own compute (what
+        ``piloc bench sim`` reports as the Taichi step); on a GPU launches are
+        asynchronous and it counts only what the launch calls wait for.
+        """
+        return self._reset.seconds + self._step.seconds
+
     # ----------------------------------------------------------------- views
     @property
     def positions(self) -> torch.Tensor:
