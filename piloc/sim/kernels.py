@@ -570,6 +570,19 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         pheromone_cells[b, 0] = kept
 
     @ti.func
+    def aged(word):
+        """A 64-bit word of eight mark codes, one step older: each code below 250 plus one.
+
+        A byte is >= 250 exactly when its top bit is set and its low seven bits
+        are >= 122, i.e. adding 6 to them carries into bit 7 (no carry can
+        leave the byte).
+        """
+        x = ti.cast(word, ti.u64)
+        carry = (x & ti.u64(0x7F7F7F7F7F7F7F7F)) + ti.u64(0x0606060606060606)
+        saturated = (x & carry & ti.u64(0x8080808080808080)) >> ti.u64(7)
+        return ti.cast(x + (saturated ^ ti.u64(0x0101010101010101)), ti.i64)
+
+    @ti.func
     def age_plane(b, plane, m, seeable_cells: ti.template(), live_words: ti.template(), words: ti.template(),
                   bytes_: ti.template(), start):
         """One step older: every mark code below 250 of the plane at byte ``start``
@@ -577,29 +590,16 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         plane lists as live can hold such a code, so only they are visited
         (cell by cell, the seeable cells, when planes do not split into words)."""
         if ti.static(WORDS):
-            # Eight codes per 64-bit word. A byte is >= 250 exactly when its top
-            # bit is set and its low seven bits are >= 122, i.e. adding 6 to
-            # them carries into bit 7 (no carry can leave the byte).
+            # Eight codes per 64-bit word (:func:`aged`).
             for n in range(1, 1 + live_words[b, plane, 0]):
                 w = start // 8 + live_words[b, plane, n]
-                x = ti.cast(words[w], ti.u64)
-                carry = (x & ti.u64(0x7F7F7F7F7F7F7F7F)) + ti.u64(0x0606060606060606)
-                saturated = (x & carry & ti.u64(0x8080808080808080)) >> ti.u64(7)
-                words[w] = ti.cast(x + (saturated ^ ti.u64(0x0101010101010101)), ti.i64)
+                words[w] = aged(words[w])
         else:
             for n in range(1, 1 + seeable_cells[m, 0]):
                 cell = start + seeable_cells[m, n]
                 code = bytes_[cell]
                 if code < ti.u8(250):
                     bytes_[cell] = code + ti.u8(1)
-
-    @ti.func
-    def aged(word):
-        """Eight mark codes one step older (see :func:`age_plane`)."""
-        x = ti.cast(word, ti.u64)
-        carry = (x & ti.u64(0x7F7F7F7F7F7F7F7F)) + ti.u64(0x0606060606060606)
-        saturated = (x & carry & ti.u64(0x8080808080808080)) >> ti.u64(7)
-        return ti.cast(x + (saturated ^ ti.u64(0x0101010101010101)), ti.i64)
 
     @ti.func
     def age_marks_env(b, env_info: ti.template(), seeable_cells: ti.template(), live_words: ti.template(),

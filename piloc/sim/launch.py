@@ -4,9 +4,10 @@ Taichi's public call path inspects every argument on every launch: for a
 torch tensor it looks up the dtype, checks contiguity and device, and builds
 the argument record, which costs about 23 us per tensor on this project's
 2-core machine, against 20 us for the launch itself. The simulator passes
-the same state tensors on every step, so :class:`BoundKernel` fills a launch
-context with them once and, per call, sets only the arguments that change
-(the actions, the masks and the phase flags).
+the same state tensors on every step, so :class:`BoundKernel` checks them
+once and, per call, checks only the arguments that change (the actions,
+the masks and the phase flags), then fills a fresh launch context with
+every argument's address directly, as Taichi's own path does.
 
 This uses three of Taichi's internal objects (the kernel, its launch
 context and the program's compile-and-launch calls), which exist in the pinned
@@ -33,8 +34,8 @@ class BoundKernel:
     Args:
         kernel: a ``@ti.kernel`` with no template arguments.
         args: one value per kernel argument, in order. Tensors at fixed
-            positions must outlive this object and keep their storage: the
-            launch context holds their addresses.
+            positions must keep their storage (this object keeps them alive
+            and passes the addresses it read at binding).
         varying: positions given anew at each call, in this order. The
             values in ``args`` there are samples: a later tensor must have
             the sample's dtype, shape and device, and be contiguous.
@@ -45,7 +46,8 @@ class BoundKernel:
         self._args = list(args)
         self._varying = tuple(varying)
         self._samples = {i: _signature(self._args[i]) for i in self._varying}
-        self._bound = None if os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1" else _bind(kernel, self._args)
+        plain = os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1"
+        self._bound = None if plain else _bind(kernel, self._args, self._varying)
         #: Wall time spent in calls, in seconds (launch and, on the CPU, where
         #: launches return when the kernel is done, its execution).
         self.seconds = 0.0
@@ -77,19 +79,26 @@ class BoundKernel:
                 args[position] = value
             self._kernel(*args)
             return
-        program, taichi_kernel, context = self._bound
+        program, primal, key, (fixed, fixed_ints) = self._bound
+        for position, value in zip(self._varying, values):
+            if isinstance(value, torch.Tensor) and not value.is_contiguous():
+                raise ValueError(f"argument {position} of {self._kernel.__name__} must be contiguous")
+        # As Taichi's own path does on every launch: the compiled kernel and a
+        # fresh launch context. Reusing either across launches was seen to
+        # crash, rarely, after many other kernels had compiled in the process;
+        # what this skips is only the per-argument inspection.
+        taichi_kernel = primal.compiled_kernels[key]
+        context = taichi_kernel.make_launch_context()
+        set_array, set_int = context.set_arg_external_array_with_shape, context.set_arg_int
+        for index, pointer, nbytes, shape in fixed:  # addresses and shapes worked out at binding
+            set_array(index, pointer, nbytes, shape, 0)
+        for index, value in fixed_ints:
+            set_int(index, value)
         for position, value in zip(self._varying, values):
             if isinstance(value, torch.Tensor):
-                if not value.is_contiguous():
-                    raise ValueError(f"argument {position} of {self._kernel.__name__} must be contiguous")
-                context.set_arg_external_array_with_shape(
-                    (position,), value.data_ptr(), value.element_size() * value.numel(), list(value.shape), 0
-                )
+                set_array((position,), value.data_ptr(), value.element_size() * value.numel(), list(value.shape), 0)
             else:
-                context.set_arg_int((position,), int(value))
-        # The compiled code is looked up on every launch (about 2.5 us), as the
-        # public path does: Taichi's cache owns it, and a reference kept across
-        # launches was seen to dangle once many other kernels had compiled.
+                set_int((position,), int(value))
         compiled = program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)
         program.launch_kernel(compiled, context)
 
@@ -100,8 +109,10 @@ def _signature(value):
     return ("int",)
 
 
-def _bind(kernel, args):
-    """(program, Taichi kernel, filled launch context), or None where binding does not apply."""
+def _bind(kernel, args, varying):
+    """(program, Taichi's kernel object, its compiled-kernel key, (the fixed tensors' positions,
+    addresses, byte sizes and shapes; the fixed ints' positions and values)), or None where
+    binding does not apply."""
     try:
         import taichi as ti
         from taichi.lang import impl
@@ -120,18 +131,15 @@ def _bind(kernel, args):
                 return None
         primal = kernel._primal
         key = primal.ensure_compiled(*args)
-        taichi_kernel = primal.compiled_kernels[key]
         program = impl.get_runtime().prog
-        program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)  # compile now
-        context = taichi_kernel.make_launch_context()
-        for position, value in enumerate(args):
-            if isinstance(value, torch.Tensor):
-                context.set_arg_external_array_with_shape(
-                    (position,), value.data_ptr(), value.element_size() * value.numel(), list(value.shape), 0
-                )
-            else:
-                context.set_arg_int((position,), value)
-        return program, taichi_kernel, context
+        program.compile_kernel(program.config(), program.get_device_caps(), primal.compiled_kernels[key])  # now
+        varying = set(varying)
+        fixed = [((position,), value.data_ptr(), value.element_size() * value.numel(), list(value.shape))
+                 for position, value in enumerate(args)
+                 if isinstance(value, torch.Tensor) and position not in varying]
+        fixed_ints = [((position,), value) for position, value in enumerate(args)
+                      if not isinstance(value, torch.Tensor) and position not in varying]
+        return program, primal, key, (fixed, fixed_ints)
     except (AttributeError, KeyError, TypeError, ImportError):
         # Another Taichi version: its internals differ, so use the public path.
         return None
