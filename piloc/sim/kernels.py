@@ -14,8 +14,9 @@ Here the same phases are arranged for speed:
 * Shapes and settings are compile-time constants: :func:`build_kernels` is
   called once per world shape, so loops over agents unroll and every
   constant folds. Small constant tables (line of sight, mark codes) live in
-  Taichi fields rather than arguments. The simulator binds every argument
-  once (``piloc.sim.launch``), so a launch costs about 20 us.
+  Taichi fields rather than arguments. The simulator checks every argument
+  once (``piloc.sim.launch``), so a launch costs about 80 us, not 20 us
+  per tensor argument.
 * One ``step`` kernel runs the phases it is asked for: the move (agent
   moves, target walk, trails, pheromone deposit), then the sensing
   (evaporation, aging of time marks, sensing, map exchange). A comm
