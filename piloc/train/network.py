@@ -233,22 +233,20 @@ class MapEncoder(nn.Module):
                 tensor (rows need not be contiguous).
         """
         k = patches.shape[0]
-        convs = list(self.convs)
-        if self.first is not None:
-            x = _linear_relu(patches, self.first.weight * self.input_scale, self.first.bias)  # [K, Q, c1]
-        else:
+        reads_raw = self.first is None  # else the first conv is the matmul on 3x3 patches
+        if reads_raw:
             x = patches.reshape(k, self.side * self.side, self.in_features)
+        else:
+            x = _linear_relu(patches, self.first.weight * self.input_scale, self.first.bias)  # [K, Q, c1]
         # [K, side, side, c] viewed as NCHW is channels-last memory: no copy,
         # and the memory format in which oneDNN's convs and max-pool are fast.
         x = x.view(k, self.side, self.side, -1).permute(0, 3, 1, 2)
-        if self.first is None:
-            head = convs.pop(0)
-            x = F.conv2d(x, head.weight * self.input_scale, head.bias, padding=1)
-            x = x.relu_() if convs else x
-        for index, layer in enumerate(convs):
-            x = layer(x)
-            if index < len(convs) - 1:
-                x = x.relu_()
+        for index, layer in enumerate(self.convs):
+            if index > 0:
+                x = x.relu_()  # between convs
+            # The input scale is folded into the weights of the conv that reads raw codes.
+            weight = layer.weight * self.input_scale if index == 0 and reads_raw else layer.weight
+            x = F.conv2d(x, weight, layer.bias, padding=1)
         x = F.max_pool2d(x, 2, ceil_mode=True).relu_()                                 # [K, C, p, p]
         return x.permute(0, 2, 3, 1).reshape(k, self.positions, -1)
 
