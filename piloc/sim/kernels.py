@@ -603,22 +603,28 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     bytes_[cell] = code + ti.u8(1)
 
     @ti.func
+    def agent_marks(b, i):
+        """Byte offset of agent ``i``'s mark plane (its grid's exploration channel) in ``grid``."""
+        return (b * U + i) * 3 * NN + NN
+
+    @ti.func
     def age_marks_env(b, env_info: ti.template(), seeable_cells: ti.template(), live_words: ti.template(),
                       grid: ti.template(), state: ti.template(), grid_words: ti.template(), state_words: ti.template()):
         m = env_info[b, ENV_MAP]
+        state_marks = b * 4 * NN + NN  # byte offset of the state's mark plane
         if ti.static(LIVE) and env_info[b, ENV_SYNCED] != 0:
             # All agents' maps are the same, so every mark plane holds the
             # global state's codes (its union): age those once, store them to all.
             for n in range(1, 1 + live_words[b, U, 0]):
                 w = live_words[b, U, n]
-                word = aged(state_words[(b * 4 * NN + NN) // 8 + w])
-                state_words[(b * 4 * NN + NN) // 8 + w] = word
+                word = aged(state_words[state_marks // 8 + w])
+                state_words[state_marks // 8 + w] = word
                 for i in ti.static(range(U)):
-                    grid_words[((b * U + i) * 3 * NN + NN) // 8 + w] = word
+                    grid_words[agent_marks(b, i) // 8 + w] = word
         else:
             for i in ti.static(range(U)):
-                age_plane(b, i, m, seeable_cells, live_words, grid_words, grid, (b * U + i) * 3 * NN + NN)
-            age_plane(b, U, m, seeable_cells, live_words, state_words, state, b * 4 * NN + NN)
+                age_plane(b, i, m, seeable_cells, live_words, grid_words, grid, agent_marks(b, i))
+            age_plane(b, U, m, seeable_cells, live_words, state_words, state, state_marks)
 
     @ti.func
     def merge_cell(b, cell, t, link, any_link, known: ti.template(), last_seen: ti.template(),

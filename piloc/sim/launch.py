@@ -73,6 +73,8 @@ class BoundKernel:
                     f"argument {position} of {self._kernel.__name__} must be {self._samples[position]}, "
                     f"got {_signature(value)}"
                 )
+            if isinstance(value, torch.Tensor) and not value.is_contiguous():
+                raise ValueError(f"argument {position} of {self._kernel.__name__} must be contiguous")
         if self._bound is None:
             args = self._args
             for position, value in zip(self._varying, values):
@@ -80,9 +82,6 @@ class BoundKernel:
             self._kernel(*args)
             return
         program, primal, key, (fixed, fixed_ints) = self._bound
-        for position, value in zip(self._varying, values):
-            if isinstance(value, torch.Tensor) and not value.is_contiguous():
-                raise ValueError(f"argument {position} of {self._kernel.__name__} must be contiguous")
         # As Taichi's own path does on every launch: the compiled kernel and a
         # fresh launch context. Reusing either across launches was seen to
         # crash, rarely, after many other kernels had compiled in the process;
