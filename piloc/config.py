@@ -39,7 +39,9 @@ def _config_root() -> Path:
 
 
 CONFIG_ROOT = _config_root()
-GROUPS = ("comm", "rewards", "fallback", "train", "eval")
+GROUPS = ("comm", "rewards", "fallback", "model", "train", "eval")
+#: Groups whose file fills a nested section rather than the section of their own name.
+GROUP_SECTIONS = {"model": ("train", "network")}
 # Groups whose choice may also be any installed plugin of this kind.
 PLUGIN_GROUPS = {"comm": "comm", "fallback": "fallback"}
 
@@ -208,7 +210,10 @@ def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, .
             dotted.append(override)
     config = schema()
     for group, choice in choices.items():
-        config = _merge(config, OmegaConf.create({group: _group_file(group, choice)}), f"{group}/{choice}.yaml")
+        content = _group_file(group, choice)
+        for section in reversed(GROUP_SECTIONS.get(group, (group,))):
+            content = {section: content}
+        config = _merge(config, OmegaConf.create(content), f"{group}/{choice}.yaml")
     config = _merge(config, experiment, str(path))
     if dotted:
         try:

@@ -4,8 +4,14 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from piloc.train.config import NetworkConfig
+from piloc.train.config import NetworkConfig, PaperModelConfig
 from piloc.train.network import ActorCritic, MapEncoder, cut_patches, window_patches
+
+
+def paper_network(critic_input="state", **widths) -> NetworkConfig:
+    """The paper's network as the paper has it: no action mask, a maps-only critic."""
+    return NetworkConfig(model="paper", action_mask=False, critic_scalars=False, critic_input=critic_input,
+                         paper=PaperModelConfig(**widths))
 
 
 @pytest.mark.parametrize("patch, size", [(4, 60), (4, 13), (2, 12), (1, 11)])
@@ -90,7 +96,7 @@ def _observation(batch=4, agents=2, size=20):
 @pytest.mark.parametrize("critic_input", ["state", "local", "state+local"])
 def test_an_environment_gets_the_same_outputs_alone_and_in_a_batch(critic_input):
     observation = _observation()
-    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2, critic_input=critic_input))
+    model = ActorCritic.for_observation(observation, 10.0, paper_network(critic_input, patch=2))
     with torch.no_grad():
         logits = model.logits(observation["grid"], observation["pheromone"])
         values = model.value(observation["grid"], observation["pheromone"], observation["state"])
@@ -103,9 +109,9 @@ def test_an_environment_gets_the_same_outputs_alone_and_in_a_batch(critic_input)
 
 def test_prepared_inputs_give_the_same_outputs_as_observations():
     observation = _observation()
-    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2))
+    model = ActorCritic.for_observation(observation, 10.0, paper_network(patch=2))
     inputs = model.prepare(observation["grid"], observation["pheromone"], observation["state"])
-    assert set(inputs) == {"maps", "pheromone", "state", "cell"}
+    assert set(inputs) == {"maps", "pheromone", "state", "cell", "mask"}
     assert all(value.shape[0] == 4 for value in inputs.values())
     with torch.no_grad():
         assert torch.equal(model.logits_of(inputs), model.logits(observation["grid"], observation["pheromone"]))
@@ -115,7 +121,7 @@ def test_prepared_inputs_give_the_same_outputs_as_observations():
 
 def test_each_map_encoder_reads_its_own_map_and_the_trail():
     observation = _observation()
-    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2))
+    model = ActorCritic.for_observation(observation, 10.0, paper_network(patch=2))
     encoder = model.actor.encoder
     grid = observation["grid"]
 

@@ -10,7 +10,7 @@ import torch
 from piloc.env import PilocEnv
 from piloc.sim.config import WorldConfig
 from piloc.train import mappo
-from piloc.train.config import NetworkConfig, TrainConfig
+from piloc.train.config import EgocentricModelConfig, NetworkConfig, PaperModelConfig, TrainConfig
 from piloc.train.mappo import Curriculum, TrainingDiverged, compute_gae, train
 from piloc.train.network import ActorCritic
 from piloc.train.policy import load_model, load_policy
@@ -32,8 +32,19 @@ FOUR_ROOMS = """
 """
 MAPS = np.array([[c == "." for c in line] for line in FOUR_ROOMS.strip().splitlines()])[None]
 WORLD = WorldConfig(map_size=12, n_targets=2, max_steps=30)
-TINY_NET = NetworkConfig(patch=2, conv_channels=(8, 8), mixed_channels=8, mixed_positions=4,
-                         pheromone_channels=(4, 4), pheromone_positions=4, hidden=32)
+TINY_PAPER_NET = NetworkConfig(model="paper", action_mask=False, critic_scalars=False,
+                               paper=PaperModelConfig(patch=2, conv_channels=(8, 8), mixed_channels=8,
+                                                      mixed_positions=4, pheromone_channels=(4, 4),
+                                                      pheromone_positions=4, hidden=32))
+TINY_NET = NetworkConfig(egocentric=EgocentricModelConfig(local_radius=4, local_channels=(8, 8), local_strides=(1, 2),
+                                                          coarse_window=5, coarse_channels=(8,), coarse_strides=(2,),
+                                                          features=32, hidden=32))
+
+
+def paper_network(critic_input="state", **widths) -> NetworkConfig:
+    """The paper's network as the paper has it: no action mask, a maps-only critic."""
+    return NetworkConfig(model="paper", action_mask=False, critic_scalars=False, critic_input=critic_input,
+                         paper=PaperModelConfig(**widths))
 
 
 def tiny_env(world, batch_size):
@@ -42,7 +53,7 @@ def tiny_env(world, batch_size):
 
 def tiny_config(**changes) -> TrainConfig:
     values = dict(total_env_steps=4 * 8 * 4, num_envs=4, rollout_length=8, epochs=2, minibatches=2,
-                  checkpoint_every=1, progress=False, torch_threads=1, network=TINY_NET,
+                  checkpoint_every=1, progress=False, torch_threads=1, network=TINY_NET, validate_every=0,
                   curriculum_start=4, curriculum_increment=4, curriculum_max=12, curriculum_patience=3)
     values.update(changes)
     return TrainConfig(**values)
@@ -191,7 +202,7 @@ def _observation(batch=3, agents=2, size=12, pheromone=True, seed=0):
 
 def test_the_ippo_critic_ignores_the_global_state():
     observation = _observation()
-    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2, critic_input="local"))
+    model = ActorCritic.for_observation(observation, 10.0, paper_network("local", patch=2))
     other_state = torch.randint(0, 256, observation["state"].shape, dtype=torch.uint8)
     with torch.no_grad():
         value = model.value(observation["grid"], observation["pheromone"], observation["state"])
@@ -201,7 +212,7 @@ def test_the_ippo_critic_ignores_the_global_state():
 
 def test_the_centralised_critic_reads_the_global_state_and_tells_agents_apart():
     observation = _observation()
-    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig(patch=2))
+    model = ActorCritic.for_observation(observation, 10.0, paper_network(patch=2))
     other_state = torch.randint(0, 256, observation["state"].shape, dtype=torch.uint8)
     with torch.no_grad():
         value = model.value(observation["grid"], observation["pheromone"], observation["state"])
@@ -211,7 +222,7 @@ def test_the_centralised_critic_reads_the_global_state_and_tells_agents_apart():
 
 def test_the_network_works_without_a_pheromone_observation_and_leaves_inputs_untouched():
     observation = _observation(pheromone=False, size=60)
-    model = ActorCritic.for_observation(observation, 10.0, NetworkConfig())
+    model = ActorCritic.for_observation(observation, 10.0, paper_network())
     assert model.actor.encoder.pheromone is None
     before = {key: value.clone() for key, value in observation.items()}
     with torch.no_grad():
@@ -224,8 +235,8 @@ def test_the_network_works_without_a_pheromone_observation_and_leaves_inputs_unt
 def test_config_overrides_are_checked():
     from piloc.train.cli import load_run_config
 
-    train_cfg, world_cfg = load_run_config(["train.num_envs=8", "world.n_agents=3", "train.network.hidden=16"])
-    assert (train_cfg.num_envs, world_cfg.n_agents, train_cfg.network.hidden) == (8, 3, 16)
+    train_cfg, world_cfg = load_run_config(["train.num_envs=8", "world.n_agents=3", "train.network.egocentric.hidden=16"])
+    assert (train_cfg.num_envs, world_cfg.n_agents, train_cfg.network.egocentric.hidden) == (8, 3, 16)
     with pytest.raises(ValueError, match="num_envs"):
         load_run_config(["train.num_env=8"])
     with pytest.raises(ValueError, match="critic_input"):
@@ -243,11 +254,10 @@ def _mean_return(policy, batch=64, seed=12345):
     return total.mean().item(), info["targets_found"].float().mean().item()
 
 
-def test_training_beats_a_uniform_random_policy_on_a_small_map(tmp_path):
+def test_the_masked_egocentric_policy_beats_a_uniform_random_policy_on_a_small_map(tmp_path):
     config = TrainConfig(total_env_steps=16 * 32 * 25, num_envs=16, rollout_length=32, lr=1e-3, critic_lr=1e-3,
-                         epochs=4, minibatches=4, curriculum=False, checkpoint_every=1000, progress=False,
-                         torch_threads=1,
-                         network=NetworkConfig(patch=2, conv_channels=(16, 16), hidden=64))
+                         epochs=2, minibatches=8, curriculum=False, checkpoint_every=1000, progress=False,
+                         torch_threads=1, validate_every=0, network=TINY_NET)
     train(config, WORLD, tmp_path, env_factory=tiny_env)
     policy = load_policy(tmp_path / "policy.pt")
 
@@ -280,9 +290,11 @@ def test_the_train_command_parses_overrides_and_runs(tmp_path, monkeypatch):
 
     seen = {}
 
-    def fake_train(train_cfg, world_cfg, run_dir, resume=False, env_factory=None, experiment=None):
+    def fake_train(train_cfg, world_cfg, run_dir, resume=False, env_factory=None, experiment=None,
+                   validation_env_factory=None):
         seen.update(train=train_cfg, world=world_cfg, run_dir=run_dir, resume=resume,
-                    env=env_factory(world_cfg, train_cfg.num_envs), experiment=experiment)
+                    env=env_factory(world_cfg, train_cfg.num_envs), experiment=experiment,
+                    validation_env=validation_env_factory(world_cfg, 4))
         return {}
 
     monkeypatch.setattr(mappo, "train", fake_train)
@@ -291,6 +303,10 @@ def test_the_train_command_parses_overrides_and_runs(tmp_path, monkeypatch):
     assert seen["train"].num_envs == 8 and seen["world"].n_targets == 3 and not seen["resume"]
     assert seen["experiment"].comm.name == "none"  # piloc-com: trained without communication
     assert seen["env"].batch_size == 8 and seen["env"].config.n_targets == 3
+    # Validation plays the experiment's own env on the train split, each episode frozen at its end.
+    validation = seen["validation_env"]
+    assert not validation.autoreset and validation.comm.__class__ is seen["env"].comm.__class__
+    assert validation.sim.n_maps == seen["env"].sim.n_maps
 
 
 def test_the_train_command_rejects_two_experiment_names(tmp_path):
@@ -307,9 +323,9 @@ def test_the_benchmark_table_marks_each_target():
               "forward_mflop_per_sample": 3.0, "train_mflop_per_sample": 9.0, "update_gflops": 40.0,
               "rollout_forward_gflops": 20.0, "matmul_gflops": 100.0, "update_vs_matmul": 0.4}
     table = markdown_table(result)
-    assert "| end-to-end training | 1,500 agent-steps/s | >= 1,000 | met |" in table
+    assert "| end-to-end training | 1,500 agent-steps/s | >= 2,500 | MISSED |" in table
     assert "| simulator share | 20.0% | <= 10% | MISSED |" in table
-    assert "| update / matmul | 40% | >= 35% | met |" in table
+    assert "| update / float32 matmul | 40% | >= 35% | met |" in table
 
 
 def test_the_benchmark_reports_the_median_run_and_lists_them_all():
@@ -326,7 +342,7 @@ def test_the_benchmark_reports_the_median_run_and_lists_them_all():
     assert row["runs_update_vs_matmul"] == [0.40, 0.33, 0.37]
     table = markdown_table(row)
     assert "all runs: 40%, 33%, 37%; agent-steps/s: 1,100, 1,300, 1,200" in table
-    assert "| update / matmul | 37% | >= 35% | met |" in table
+    assert "| update / float32 matmul | 37% | >= 35% | met |" in table
 
 
 def test_the_bench_command_forwards_its_options_in_the_order_typed(monkeypatch):
@@ -345,7 +361,7 @@ def test_training_runs_without_the_pheromone_observation(tmp_path):
     world = dataclasses.replace(WORLD, pheromone_observation=False)
     train(tiny_config(total_env_steps=32), world, tmp_path, env_factory=tiny_env)
     model = load_model(tmp_path / "checkpoint.pt")
-    assert model.actor.encoder.pheromone is None
+    assert model.window is None and model.actor.local.convs[0].in_channels == 4
 
 
 def test_the_training_curve_is_drawn_from_metrics_csv(tmp_path):

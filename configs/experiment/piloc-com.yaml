@@ -3,6 +3,7 @@ defaults:
   - comm: none
   - rewards: paper
   - fallback: none
+  - model: egocentric
   - eval: paper
 # A short name for run folders and tables.
 name: piloc-com

@@ -203,7 +203,7 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     for first in range(0, eval_cfg.scenarios, batch):
         scenario = np.arange(first, min(first + batch, eval_cfg.scenarios))
         padded = np.concatenate([scenario, np.full(batch - len(scenario), scenario[0])])
-        episodes = _play_batch(env, policy, map_ids[padded], env_seeds[padded])
+        episodes = play_batch(env, policy, map_ids[padded], env_seeds[padded])
         for slot, k in enumerate(scenario):
             for column, values in episodes.items():
                 columns[column][k] = values[slot]
@@ -226,8 +226,12 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     )
 
 
-def _play_batch(env, policy, map_ids: np.ndarray, env_seeds: np.ndarray) -> dict[str, list]:
-    """Play one episode in every environment; per-environment columns of the episodes."""
+def play_batch(env, policy, map_ids: np.ndarray, env_seeds: np.ndarray) -> dict[str, list]:
+    """Play one episode in every environment; per-environment columns of the episodes.
+
+    Meant for environments with ``autoreset=False`` (each freezes at its
+    end); with auto-reset only each environment's first episode is recorded.
+    """
     B, U = env.batch_size, env.n_agents
     n_targets = env.config.n_targets
     observation = env.reset(seed=[int(s) for s in env_seeds], map_ids=map_ids)
@@ -246,6 +250,8 @@ def _play_batch(env, policy, map_ids: np.ndarray, env_seeds: np.ndarray) -> dict
         if final is not None:
             ids = final["env_ids"].tolist()
             for slot, b in enumerate(ids):
+                if not bool(running[b]):
+                    continue  # an auto-reset env's later episode
                 found = int(final["targets_found"][slot])
                 out["success"][b] = found == n_targets
                 out["steps"][b] = int(final["episode_length"][slot])

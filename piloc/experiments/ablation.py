@@ -3,9 +3,11 @@
 The variants are experiment configs: ``piloc-com-ph`` (neither mechanism),
 ``piloc-ph`` (communication only), ``piloc-com`` (pheromone only) and
 ``piloc`` (both). Each needs its own trained checkpoint, given with
-``--checkpoint VARIANT=PATH`` or found as ``<checkpoint-dir>/<VARIANT>.pt``
-(default folder: the package's ``piloc/policies``). A variant without one is
-shown as "not trained", never with invented numbers.
+``--checkpoint VARIANT=PATH`` (repeat a variant for more training seeds) or
+found under the shipped names of :data:`piloc.experiments.shipped.ABLATION`
+in ``--checkpoint-dir`` (default: the package's ``piloc/policies``; the full
+model is table 1's PILOC with its three training seeds). A variant without
+one is shown as "not trained", never with invented numbers.
 
 Beside them, the Frontier baseline runs in each variant's world (it needs
 no training, and shows what the comm change alone does to a planner that
@@ -17,34 +19,47 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from piloc.experiments import paper
-from piloc.experiments.common import POLICY_DIR, Plan, add_common_arguments, check_file, parse_assignments, plan_from
+from piloc.experiments import paper, shipped
+from piloc.experiments.common import POLICY_DIR, Plan, add_common_arguments, check_file, plan_from
 from piloc.experiments.report import (NOT_TRAINED, Series, Settings, bar_chart, cell, markdown_table, paper_cell,
                                       series_of, summarize, write_results)
 
 VARIANTS = tuple(paper.ABLATION)
 
 
-def find_checkpoints(given: dict[str, str], folder: Path | None) -> dict[str, str]:
-    """Variant -> checkpoint path: the given ones, else ``folder/<variant>.pt`` where it exists."""
+def find_checkpoints(given: dict[str, list[str]], folder: Path | None) -> dict[str, list[str]]:
+    """Variant -> checkpoint paths (one per training seed): the given ones, else the shipped names in ``folder``."""
     unknown = set(given) - set(VARIANTS)
     if unknown:
         raise ValueError(f"--checkpoint names unknown variant {sorted(unknown)[0]!r}; variants: {', '.join(VARIANTS)}")
-    found = {variant: check_file(path, variant) for variant, path in given.items()}
+    found = {variant: [check_file(path, variant) for path in paths] for variant, paths in given.items()}
     for variant in VARIANTS:
-        candidate = folder / f"{variant}.pt" if folder is not None else None
-        if variant not in found and candidate is not None and candidate.is_file():
-            found[variant] = str(candidate)
+        files = shipped.existing(shipped.ABLATION[variant], folder) if folder is not None else []
+        if variant not in found and files:
+            found[variant] = files
     return found
 
 
-def run_ablation(checkpoints: dict[str, str], plan: Plan, fallback: str = "hybrid", log=print) -> Path:
-    """Evaluate every variant that has a checkpoint, and Frontier in every variant's world."""
+def parse_variants(values: list[str] | None) -> dict[str, list[str]]:
+    """``["VARIANT=PATH", ...]`` -> ``{VARIANT: [PATH, ...]}`` (a repeated variant adds a training seed)."""
+    given: dict[str, list[str]] = {}
+    for value in values or []:
+        name, sep, path = value.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--checkpoint {value!r} must look like VARIANT=PATH")
+        given.setdefault(name, []).append(path)
+    return given
+
+
+def run_ablation(checkpoints: dict[str, list[str]], plan: Plan, fallback: str = "hybrid", log=print) -> Path:
+    """Evaluate every variant that has checkpoints (all its training seeds), and Frontier in every variant's world."""
     jobs = []
     for variant in VARIANTS:
-        if variant in checkpoints:
-            jobs += plan.jobs(f"{variant}-learned", {"variant": variant, "policy": "learned"}, experiment=variant,
-                              policy="checkpoint", checkpoint=checkpoints[variant], eval={"fallback": fallback})
+        for index, checkpoint in enumerate(checkpoints.get(variant, [])):
+            suffix = f"-t{index + 1}" if len(checkpoints[variant]) > 1 else ""
+            jobs += plan.jobs(f"{variant}-learned{suffix}", {"variant": variant, "policy": "learned"},
+                              experiment=variant, policy="checkpoint", checkpoint=checkpoint,
+                              eval={"fallback": fallback})
         jobs += plan.jobs(f"{variant}-frontier", {"variant": variant, "policy": "frontier"}, experiment=variant,
                           policy="frontier", eval={"fallback": "none"})
     results, wall = plan.run(jobs, log)
@@ -64,7 +79,8 @@ def run_ablation(checkpoints: dict[str, str], plan: Plan, fallback: str = "hybri
     bar_chart(plan.out_dir / "ablation.png", labels, panels, "Ablation (paper figure 6)")
     untrained = [v for v in VARIANTS if v not in checkpoints]
     notes = [
-        f"learned variants run with fallback {fallback!r} (the paper enables its hybrid mechanism at test time).",
+        f"learned variants run with fallback {fallback!r} (the paper enables its hybrid mechanism at test time); "
+        "a variant with several training seeds pools their episodes.",
         f"not trained (no checkpoint): {', '.join(untrained)}; give --checkpoint VARIANT=PATH "
         f"or put VARIANT.pt in --checkpoint-dir." if untrained else "",
         "paper values: figure 6 as stated in section 5.3; the full model's are table 1's.",
@@ -88,7 +104,7 @@ def run_ablation(checkpoints: dict[str, str], plan: Plan, fallback: str = "hybri
 def run(args: argparse.Namespace) -> int:
     plan = plan_from(args, "results/ablation")
     folder = Path(args.checkpoint_dir) if args.checkpoint_dir else POLICY_DIR
-    checkpoints = find_checkpoints(parse_assignments(args.checkpoint, "VARIANT"), folder)
+    checkpoints = find_checkpoints(parse_variants(args.checkpoint), folder)
     run_ablation(checkpoints, plan, args.fallback)
     return 0
 
@@ -100,6 +116,7 @@ def add_command(subparsers) -> None:
     parser.add_argument("--checkpoint", action="append", metavar="VARIANT=PATH",
                         help=f"a variant's trained policy (repeatable); variants: {', '.join(VARIANTS)}")
     parser.add_argument("--checkpoint-dir", metavar="DIR",
-                        help="folder with VARIANT.pt files (default: the package's piloc/policies)")
+                        help="folder with the shipped file names (piloc-ph.pt, ...; default: the package's "
+                             "piloc/policies)")
     parser.add_argument("--fallback", default="hybrid", help="fallback of the learned variants (default: hybrid)")
     parser.set_defaults(handler=run)

@@ -10,11 +10,15 @@ network on the dungeon train split for a few updates and reports, from one run:
 * the network's FLOPs per agent-sample, counted by
   ``torch.utils.flop_counter.FlopCounterMode`` (forward, and forward plus
   backward as the update runs it);
-* the FLOP rate the update achieves, beside a dense float32 matmul's rate
-  measured in the same process with the same threads.
+* the FLOP rate the update achieves, beside a dense matmul's rate measured
+  in the same process with the same threads, in the arithmetic the update
+  ran in (``train.precision``; float32 and bfloat16 are both reported);
+* what validation adds: one validation's seconds, and its share of training
+  time at ``train.validate_every`` (the timed updates run without it).
 
-Targets (the training issue): simulator <= 10% of training time, update >=
-35% of the matmul rate, end-to-end >= 1,000 agent-steps/s.
+Targets (the learning issue): simulator <= 10% of training time, update >=
+35% of the matmul rate, end-to-end >= 2,500 agent-steps/s with the default
+model.
 
 On a shared machine one run's figures can move by a fifth, so the command
 repeats the measurement (``--repeats``, default 3) and reports the run with
@@ -48,9 +52,9 @@ def _cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
-def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
-    """Best-of-``repeats`` float32 ``size x size`` matmul rate in GFLOP/s, on the current torch threads."""
-    a, b = torch.randn(size, size), torch.randn(size, size)
+def matmul_gflops(size: int = 2048, repeats: int = 5, dtype: torch.dtype = torch.float32) -> float:
+    """Best-of-``repeats`` ``size x size`` matmul rate in GFLOP/s in ``dtype``, on the current torch threads."""
+    a, b = torch.randn(size, size).to(dtype), torch.randn(size, size).to(dtype)
     a @ b
     best = float("inf")
     for _ in range(repeats):
@@ -60,12 +64,13 @@ def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
     return 2 * size**3 / best / 1e9
 
 
-def update_flops_per_sample(model, observation: dict, samples: int = 64) -> tuple[float, float]:
+def update_flops_per_sample(model, observation: dict, scalars: torch.Tensor, samples: int = 64
+                            ) -> tuple[float, float]:
     """(forward, forward + backward) FLOPs per agent-sample of the update's loss, actor and critic together."""
     from torch.utils.flop_counter import FlopCounterMode
 
     picked = {key: value[:samples] for key, value in observation.items()}
-    inputs = model.prepare(picked["grid"], picked.get("pheromone"), picked.get("state"))
+    inputs = model.prepare(picked["grid"], picked.get("pheromone"), picked.get("state"), scalars[:samples])
     n = picked["grid"].shape[0] * picked["grid"].shape[1]
     with FlopCounterMode(display=False) as forward:
         logits = model.logits_of(inputs)
@@ -84,9 +89,14 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     Returns a dict of the measured quantities (see :func:`markdown_table`).
     """
     from piloc.train import mappo
-    from piloc.train.network import ActorCritic
+    from piloc.train.egocentric import critic_scalars
+    from piloc.train.models import build_model
+    from piloc.train.validation import ModelPolicy, Validator
 
-    cfg = dataclasses.replace(train_cfg or TrainConfig(), progress=False, checkpoint_every=10**9)
+    # Validation is timed on its own below, not inside the training updates.
+    cfg = dataclasses.replace(train_cfg or TrainConfig(), progress=False, checkpoint_every=10**9, validate_every=0)
+    validate_every = (train_cfg or TrainConfig()).validate_every
+    precision = mappo.resolve_precision(cfg.precision)
     cfg.total_env_steps = (warmup + updates) * cfg.steps_per_update
     world = world_cfg or WorldConfig()
     marks = {}
@@ -100,14 +110,22 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
         threads = torch.get_num_threads()
         torch.set_num_threads(cfg.torch_threads)
         try:
-            peak = matmul_gflops()
+            peaks = {"float32": matmul_gflops(), "bfloat16": matmul_gflops(dtype=torch.bfloat16)}
             env = mappo.default_env_factory(world, min(cfg.num_envs, 32))
             observation = {key: value.clone() for key, value in env.reset(seed=0).items()}
             for _ in range(world.max_steps // 4):  # a lived-in observation, not a blank one
                 env.step(torch.randint(0, 4, (env.batch_size, env.n_agents)))
             observation = {key: value.clone() for key, value in env.observation.items()}
-            model = ActorCritic.for_observation(observation, world.pheromone_max, cfg.network)
-            forward_flops, train_flops = update_flops_per_sample(model, observation)
+            scalars = critic_scalars(env.sim.targets_found, env.sim.step_count, world.n_targets, world.max_steps)
+            model = build_model(cfg.network, observation, world.pheromone_max)
+            forward_flops, train_flops = update_flops_per_sample(model, observation, scalars)
+            validation_seconds = float("nan")
+            if validate_every:
+                validator = Validator(mappo.default_validation_env_factory(world, cfg.validation_scenarios),
+                                      cfg.validation_scenarios, cfg.validation_seed, world.max_steps)
+                policy = ModelPolicy(model, 0, mappo.autocast_for(precision))
+                validator.run(policy)  # compiles the kernels for this batch size
+                validation_seconds = validator.run(policy).seconds
         finally:
             torch.set_num_threads(threads)
 
@@ -116,12 +134,16 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     simulator, rollout_forward, update_time = (last[i] - first[i] for i in (1, 2, 3))
     agent_samples = updates * cfg.steps_per_update * world.n_agents
     update_rate = cfg.epochs * agent_samples * train_flops / update_time / 1e9
+    peak = peaks[precision]
+    seconds_per_update = wall / updates
     return {
         "machine": f"{_cpu_name()}, {os.cpu_count()} logical CPUs, train.torch_threads={cfg.torch_threads}, "
                    f"torch {torch.__version__}",
         "config": f"num_envs={cfg.num_envs}, rollout_length={cfg.rollout_length}, epochs={cfg.epochs}, "
-                  f"minibatches={cfg.minibatches}, critic_input={cfg.network.critic_input}, "
-                  f"{world.map_size}x{world.map_size} maps, {world.n_agents} agents",
+                  f"minibatches={cfg.minibatches}, model={cfg.network.model}, "
+                  f"critic_input={cfg.network.critic_input}, precision={precision} (train.precision="
+                  f"{cfg.precision}), {world.map_size}x{world.map_size} maps, {world.n_agents} agents",
+        "precision": precision,
         "agent_steps_per_s": agent_samples / wall,
         "share_simulator": simulator / wall,
         "share_rollout_forward": rollout_forward / wall,
@@ -132,7 +154,13 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
         "update_gflops": update_rate,
         "rollout_forward_gflops": agent_samples * forward_flops / rollout_forward / 1e9,
         "matmul_gflops": peak,
+        "matmul_gflops_float32": peaks["float32"],
+        "matmul_gflops_bfloat16": peaks["bfloat16"],
         "update_vs_matmul": update_rate / peak,
+        "validation_seconds": validation_seconds,
+        "validation_share": validation_seconds / (validation_seconds + validate_every * seconds_per_update)
+        if validate_every else float("nan"),
+        "validate_every": validate_every,
     }
 
 
@@ -152,9 +180,10 @@ def markdown_table(result: dict) -> str:
     def verdict(ok: bool) -> str:
         return "met" if ok else "MISSED"
 
+    precision = result.get("precision", "float32")
     rows = [
-        ("end-to-end training", f"{result['agent_steps_per_s']:,.0f} agent-steps/s", ">= 1,000",
-         verdict(result["agent_steps_per_s"] >= 1000)),
+        ("end-to-end training", f"{result['agent_steps_per_s']:,.0f} agent-steps/s", ">= 2,500",
+         verdict(result["agent_steps_per_s"] >= 2500)),
         ("simulator share", f"{100 * result['share_simulator']:.1f}%", "<= 10%",
          verdict(result["share_simulator"] <= 0.10)),
         ("rollout forward share", f"{100 * result['share_rollout_forward']:.1f}%", "", ""),
@@ -164,10 +193,18 @@ def markdown_table(result: dict) -> str:
         ("network fwd+bwd FLOPs / agent-sample", f"{result['train_mflop_per_sample']:.2f} MFLOP", "", ""),
         ("rollout forward rate", f"{result['rollout_forward_gflops']:.1f} GFLOP/s", "", ""),
         ("update rate", f"{result['update_gflops']:.1f} GFLOP/s", "", ""),
-        ("dense matmul rate (2048^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s", "", ""),
-        ("update / matmul", f"{100 * result['update_vs_matmul']:.0f}%", ">= 35%",
+        (f"dense {precision} matmul rate (2048^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s", "", ""),
+        (f"update / {precision} matmul", f"{100 * result['update_vs_matmul']:.0f}%", ">= 35%",
          verdict(result["update_vs_matmul"] >= 0.35)),
     ]
+    other = "bfloat16" if precision == "float32" else "float32"
+    if f"matmul_gflops_{other}" in result:
+        rows.append((f"dense {other} matmul rate (for comparison)", f"{result[f'matmul_gflops_{other}']:.1f} GFLOP/s",
+                     "", ""))
+    if result.get("validate_every"):
+        rows.append(("one validation (train.validation_scenarios)", f"{result['validation_seconds']:.1f} s", "", ""))
+        rows.append((f"validation share at validate_every={result['validate_every']}",
+                     f"{100 * result['validation_share']:.1f}%", "", ""))
     lines = [f"Machine: {result['machine']}", f"Config: {result['config']}"]
     if len(result.get("runs_update_vs_matmul", [])) > 1:
         ratios = ", ".join(f"{100 * r:.0f}%" for r in result["runs_update_vs_matmul"])

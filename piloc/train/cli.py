@@ -67,7 +67,7 @@ def _keys(node, prefix: str = "") -> list[str]:
 
 
 def load_experiment_run(experiment: str, overrides, run_dir: Path, resume: bool):
-    """``(experiment config, train_cfg, world_cfg, env_factory)`` for ``piloc train``."""
+    """``(experiment config, train_cfg, world_cfg, env_factory, validation_env_factory)`` for ``piloc train``."""
     from piloc.build import make_env
     from piloc.config import load_config, train_config, world_config
     from piloc.train.mappo import CONFIG_NAME
@@ -85,7 +85,11 @@ def load_experiment_run(experiment: str, overrides, run_dir: Path, resume: bool)
         env.config.max_steps = world_cfg.max_steps
         return env
 
-    return config, train_config(config), world_config(config), env_factory
+    def validation_env_factory(world_cfg, batch_size):
+        # Validation plays training-split scenarios (never the test split).
+        return make_env(config, batch_size, split="train", autoreset=False)
+
+    return config, train_config(config), world_config(config), env_factory, validation_env_factory
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -98,11 +102,12 @@ def _run(args: argparse.Namespace) -> int:
     experiment = names[0] if names else None
     overrides = [word for word in args.overrides if "=" in word]
     run_dir = Path(args.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
-    config, train_cfg, world_cfg, env_factory = load_experiment_run(experiment or "piloc", overrides, run_dir,
-                                                                      args.resume)
+    config, train_cfg, world_cfg, env_factory, validation_env_factory = load_experiment_run(
+        experiment or "piloc", overrides, run_dir, args.resume)
     print(f"run folder: {run_dir}", file=sys.stderr)
     try:
-        row = train(train_cfg, world_cfg, run_dir, resume=args.resume, env_factory=env_factory, experiment=config)
+        row = train(train_cfg, world_cfg, run_dir, resume=args.resume, env_factory=env_factory, experiment=config,
+                    validation_env_factory=validation_env_factory)
     except TrainingDiverged as error:
         print(f"piloc train: {error}", file=sys.stderr)
         return 1

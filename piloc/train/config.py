@@ -11,11 +11,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 CRITIC_INPUTS = ("state", "state+local", "local")
+#: The models ``train.network.model`` chooses from (``configs/model/``).
+MODELS = ("egocentric", "paper")
+PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def _positive_ints(where: str, values) -> None:
+    values = tuple(values)
+    if len(values) < 1 or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in values):
+        raise ValueError(f"{where}={list(values)} must be one or more positive integers")
 
 
 @dataclass
-class NetworkConfig:
-    """Widths of the actor-critic network (layout in :mod:`piloc.train.network`)."""
+class PaperModelConfig:
+    """Widths of the paper's network (``model=paper``; layout in :mod:`piloc.train.network`)."""
 
     #: Side of the square patches the first convolution reads (kernel = stride).
     #: 4 turns a 60x60 map into 15x15 features; 1 means a 3x3 stride-1 first conv.
@@ -34,27 +43,114 @@ class NetworkConfig:
     pheromone_positions: int = 8
     #: Hidden width of the actor and critic output heads (one ReLU layer each).
     hidden: int = 128
+
+    def validate(self) -> "PaperModelConfig":
+        if isinstance(self.patch, bool) or not isinstance(self.patch, int) or self.patch < 1:
+            raise ValueError(f"train.network.paper.patch={self.patch!r} must be a positive integer")
+        for key in ("mixed_channels", "mixed_positions", "pheromone_positions", "hidden"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"train.network.paper.{key}={getattr(self, key)} must be at least 1")
+        for key in ("conv_channels", "pheromone_channels"):
+            _positive_ints(f"train.network.paper.{key}", getattr(self, key))
+        return self
+
+
+@dataclass
+class EgocentricModelConfig:
+    """Widths of the egocentric network (``model=egocentric``; layout in :mod:`piloc.train.egocentric`)."""
+
+    #: The local view is (2 * local_radius + 1) cells wide, centred on the agent.
+    local_radius: int = 10
+    #: Output channels of the local view's 3x3 convolutions, in order.
+    local_channels: tuple[int, ...] = (16, 32, 32)
+    #: Stride of each of those convolutions (one per entry of local_channels).
+    local_strides: tuple[int, ...] = (1, 2, 2)
+    #: Side, in cells, of the blocks the coarse view averages.
+    coarse_block: int = 4
+    #: The coarse view is coarse_window x coarse_window blocks (odd), centred on the
+    #: agent; 31 blocks of 4 cells reach every cell of a 60x60 map from anywhere.
+    coarse_window: int = 31
+    #: Output channels of the coarse view's 3x3 convolutions, in order.
+    coarse_channels: tuple[int, ...] = (16, 32)
+    #: Stride of each of those convolutions.
+    coarse_strides: tuple[int, ...] = (2, 2)
+    #: Units each view's encoder ends with (an FC layer on its flattened convs).
+    features: int = 256
+    #: Width of the hidden layer after the views are concatenated.
+    hidden: int = 256
+
+    def validate(self) -> "EgocentricModelConfig":
+        for key in ("local_channels", "local_strides", "coarse_channels", "coarse_strides"):
+            _positive_ints(f"train.network.egocentric.{key}", getattr(self, key))
+        for view in ("local", "coarse"):
+            channels, strides = getattr(self, f"{view}_channels"), getattr(self, f"{view}_strides")
+            if len(tuple(channels)) != len(tuple(strides)):
+                raise ValueError(
+                    f"train.network.egocentric.{view}_strides={list(strides)} must give one stride per entry of "
+                    f"{view}_channels={list(channels)}"
+                )
+        for key in ("local_radius", "coarse_block", "coarse_window", "features", "hidden"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"train.network.egocentric.{key}={value!r} must be a positive integer")
+        if self.coarse_window % 2 == 0:
+            raise ValueError(f"train.network.egocentric.coarse_window={self.coarse_window} must be odd, so the "
+                             "agent's block is the centre one")
+        return self
+
+
+@dataclass
+class NetworkConfig:
+    """Which actor-critic network to train, and its settings (the ``model`` config group)."""
+
+    #: "egocentric" (views centred on the agent; the default, piloc.train.egocentric) or
+    #: "paper" (the paper's whole-map network, piloc.train.network).
+    model: str = "egocentric"
+    #: Refuse moves into cells the agent's own M_o marks as obstacles, and off the
+    #: grid, wherever the policy's distribution is used (rollout, ratio, entropy,
+    #: evaluation). A masked policy never collides.
+    action_mask: bool = True
     #: What the critic reads. "state": the global state (CTDE, MAPPO) plus a marker
-    #: of the agent's own cell so per-agent rewards can be told apart; "state+local":
-    #: that plus the agent's own observation; "local": only the agent's own
-    #: observation (the IPPO baseline).
+    #: of the agent's own cell so per-agent rewards can be told apart; "state+local"
+    #: (paper model only): that plus the agent's own observation; "local": only the
+    #: agent's own observation (the IPPO baseline).
     critic_input: str = "state"
+    #: Give a state critic two numbers besides the maps: the fraction of targets
+    #: still to find and the step count / world.max_steps.
+    critic_scalars: bool = True
+    #: Settings of model=paper.
+    paper: PaperModelConfig = field(default_factory=PaperModelConfig)
+    #: Settings of model=egocentric.
+    egocentric: EgocentricModelConfig = field(default_factory=EgocentricModelConfig)
 
     def validate(self) -> "NetworkConfig":
+        if self.model not in MODELS:
+            raise ValueError(f"train.network.model={self.model!r} is not known; allowed: {', '.join(MODELS)}")
         if self.critic_input not in CRITIC_INPUTS:
             raise ValueError(
                 f"train.network.critic_input={self.critic_input!r} is not known; allowed: {', '.join(CRITIC_INPUTS)}"
             )
-        if self.patch < 1:
-            raise ValueError(f"train.network.patch={self.patch} must be at least 1")
-        for key in ("mixed_channels", "mixed_positions", "pheromone_positions", "hidden"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"train.network.{key}={getattr(self, key)} must be at least 1")
-        for key in ("conv_channels", "pheromone_channels"):
-            value = tuple(getattr(self, key))
-            if len(value) < 1 or min(value) < 1:
-                raise ValueError(f"train.network.{key}={list(value)} must be one or more positive channel counts")
+        if self.model == "egocentric" and self.critic_input == "state+local":
+            raise ValueError("train.network.critic_input='state+local' is for model=paper; the egocentric critic "
+                             "takes 'state' or 'local'")
+        for key in ("action_mask", "critic_scalars"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"train.network.{key} must be true or false, got {getattr(self, key)!r}")
+        self.paper.validate()
+        self.egocentric.validate()
         return self
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "NetworkConfig":
+        """A NetworkConfig from ``dataclasses.asdict`` output, also the flat paper-model dicts of piloc 0.1."""
+        values = dict(values)
+        if "model" not in values:  # written before models were a choice: the paper network, unmasked
+            paper = {key: values.pop(key) for key in list(values) if key in PaperModelConfig.__dataclass_fields__}
+            return cls(model="paper", action_mask=False, critic_scalars=False,
+                       critic_input=values.get("critic_input", "state"), paper=PaperModelConfig(**paper))
+        paper = PaperModelConfig(**values.pop("paper", {}))
+        egocentric = EgocentricModelConfig(**values.pop("egocentric", {}))
+        return cls(paper=paper, egocentric=egocentric, **values)
 
 
 @dataclass
@@ -81,13 +177,14 @@ class TrainConfig:
     #: Decay both learning rates linearly to 0 over total_env_steps (CleanRL's anneal_lr).
     anneal_lr: bool = False
     #: Passes over each rollout (PPO epochs). Fewer than CleanRL's 4: the simulator
-    #: costs ~5% of training, so fresh samples are cheaper than extra passes over old
+    #: costs ~2% of training, so fresh samples are cheaper than extra passes over old
     #: ones (each pass costs about three rollout forward passes).
     epochs: int = 2
     #: Minibatches per epoch; each holds whole environment steps (all agents of one
-    #: environment at one time), so the critic's state encoder runs once per state.
-    #: Large minibatches (1,024 environment steps by default) keep the CPU kernels busy.
-    minibatches: int = 2
+    #: environment at one time). 8 (256 environment steps, 512 agent-samples each)
+    #: gives 16 optimiser steps per update: with 2 the policy barely moved (KL per
+    #: update ~0.001, entropy stuck near its maximum; docs/how-to/train.md).
+    minibatches: int = 8
     #: Gradient norm clip, applied to the actor and the critic separately.
     max_grad_norm: float = 0.5
 
@@ -146,6 +243,21 @@ class TrainConfig:
     #: Seeds the network initialisation, action sampling, minibatch order and the
     #: environments (env b starts from hashing.env_seed(seed, b)).
     seed: int = 1
+    #: Arithmetic of the network's forward and backward passes: "float32";
+    #: "bfloat16" (torch autocast: convolutions and matrix products in bfloat16,
+    #: weights, optimiser, output layers and losses in float32), about twice as fast
+    #: where the CPU has AMX tiles and slower where it has no bfloat16 instructions;
+    #: or "auto": bfloat16 where the CPU has AMX, else float32 (the run's metrics.csv
+    #: and policy files record which ran).
+    precision: str = "auto"
+
+    # ------------------------------------------------------------ validation (piloc.train.validation)
+    #: Validate every this many updates (and after the last); 0 turns validation off.
+    validate_every: int = 20
+    #: Scenarios per validation, drawn from the train split (never the test split).
+    validation_scenarios: int = 128
+    #: Seed of the validation scenario draw (the same scenarios at every validation).
+    validation_seed: int = 1000
     #: torch intra-op threads (the simulator's Taichi threads are set at its start).
     torch_threads: int = 2
     #: Write a checkpoint every this many updates (and always after the last one).
@@ -170,6 +282,14 @@ class TrainConfig:
                 f"train.minibatches={self.minibatches} is more than the {batch} environment steps of a rollout "
                 "(num_envs * rollout_length)"
             )
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"train.precision={self.precision!r} is not known; allowed: {', '.join(PRECISIONS)}")
+        for key in ("validate_every", "validation_seed"):
+            value = getattr(self, key)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"train.{key}={value!r} must be an integer >= 0")
+        if not isinstance(self.validation_scenarios, int) or self.validation_scenarios < 1:
+            raise ValueError(f"train.validation_scenarios={self.validation_scenarios!r} must be a positive integer")
         for key in ("gamma", "gae_lambda"):
             if not 0.0 <= getattr(self, key) <= 1.0:
                 raise ValueError(f"train.{key}={getattr(self, key)} must lie in [0, 1]")

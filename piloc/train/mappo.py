@@ -55,16 +55,19 @@ from omegaconf import OmegaConf
 
 from piloc.sim.config import WorldConfig
 from piloc.train.config import TrainConfig
-from piloc.train.network import ActorCritic
+from piloc.train.egocentric import critic_scalars
+from piloc.train.models import build_model, model_info
 from piloc.train.policy import policy_file
+from piloc.train.validation import ModelPolicy, ValidationResult, Validator
 
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
+BEST_POLICY_NAME = "policy-best.pt"
 CONFIG_NAME = "config.yaml"
 METRICS_NAME = "metrics.csv"
 # Config keys that may differ between a run and its resumption.
 RESUMABLE_CHANGES = {"total_env_steps", "checkpoint_every", "log_every", "progress", "torch_threads",
-                     "stop_at_curriculum_end"}
+                     "stop_at_curriculum_end", "validate_every"}
 
 
 class TrainingDiverged(FloatingPointError):
@@ -301,8 +304,9 @@ METRIC_FIELDS = (
     "curriculum_limit", "best_return",
     "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance",
     "grad_norm_actor", "grad_norm_critic", "lr", "value_mean", "value_std",
+    "val_success_rate", "val_average_steps", "val_targets_found", "best_val_success_rate", "best_val_average_steps",
     "share_simulator", "share_rollout_forward", "share_update",
-    "seconds_simulator", "seconds_rollout_forward", "seconds_update",
+    "seconds_simulator", "seconds_rollout_forward", "seconds_update", "seconds_validation",
 )
 
 
@@ -366,6 +370,40 @@ def default_env_factory(world_cfg: WorldConfig, batch_size: int):
     return PilocEnv(world_cfg, load_dungeon("train", world_cfg.map_size), batch_size=batch_size)
 
 
+def default_validation_env_factory(world_cfg: WorldConfig, batch_size: int):
+    """PilocEnv on the dungeon train split whose environments freeze at their episode's end."""
+    from piloc.env import PilocEnv
+    from piloc.maps import load_dungeon
+
+    return PilocEnv(world_cfg, load_dungeon("train", world_cfg.map_size), batch_size=batch_size, autoreset=False)
+
+
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX bfloat16 tiles (``amx_bf16`` in /proc/cpuinfo)."""
+    try:
+        with open("/proc/cpuinfo") as handle:
+            return any(line.startswith("flags") and " amx_bf16" in line for line in handle)
+    except OSError:
+        return False
+
+
+def resolve_precision(precision: str) -> str:
+    """``train.precision`` with "auto" decided for this machine: "bfloat16" with AMX, else "float32"."""
+    if precision == "auto":
+        return "bfloat16" if cpu_has_amx() else "float32"
+    return precision
+
+
+def autocast_for(precision: str):
+    """A factory of the forward passes' autocast context for a resolved ``train.precision``."""
+    enabled = precision == "bfloat16"
+
+    def context():
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
+
+    return context
+
+
 def _mean(values) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
@@ -394,7 +432,7 @@ def _check_finite(update: int, where: str, values: dict, checkpoint: str) -> Non
 # ============================================================ training
 def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool = False,
           env_factory: Callable | None = None, on_update: Callable[[int, dict], None] | None = None,
-          experiment=None) -> dict:
+          experiment=None, validation_env_factory: Callable | None = None) -> dict:
     """Train MAPPO; write config.yaml, metrics.csv, TensorBoard logs and checkpoints to ``run_dir``.
 
     Args:
@@ -404,6 +442,10 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
         resume: continue from ``run_dir``'s checkpoint.
         env_factory: ``(world_cfg, batch_size) -> PilocEnv``; default: the
             dungeon train split.
+        validation_env_factory: ``(world_cfg, batch_size) -> PilocEnv`` on the
+            train split, for validation (:mod:`piloc.train.validation`),
+            preferably with ``autoreset=False``; default: ``env_factory``
+            when one is given, else the dungeon train split.
         on_update: called as ``on_update(update, metrics_row)`` after each
             update's checkpoint; an exception there ends the run.
         experiment: the experiment config the run came from, if any; it is
@@ -436,7 +478,11 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
     torch.set_num_threads(cfg.torch_threads)
     keep_freed_memory()
     try:
-        return _train(cfg, world, run_dir, resume, env_factory, _with_observers(on_update, run_dir, experiment))
+        if validation_env_factory is None:
+            # A caller's own env_factory (its maps, its plugins) serves validation too.
+            validation_env_factory = env_factory or default_validation_env_factory
+        return _train(cfg, world, run_dir, resume, env_factory, _with_observers(on_update, run_dir, experiment),
+                      validation_env_factory)
     finally:
         torch.set_num_threads(threads_before)
 
@@ -464,7 +510,8 @@ def _with_observers(on_update, run_dir: Path, experiment):
     return tell_all
 
 
-def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, env_factory, on_update) -> dict:
+def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, env_factory, on_update,
+           validation_env_factory) -> dict:
     """The training loop of :func:`train`, after the run folder is checked."""
     checkpoint_path = run_dir / CHECKPOINT_NAME
 
@@ -484,15 +531,21 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     env.config.max_steps = curriculum.limit if cfg.curriculum else world.max_steps
     obs = env.reset(seed=cfg.seed)
     B, U = env.batch_size, env.n_agents
-    model = ActorCritic.for_observation(obs, world.pheromone_max, cfg.network)
+    model = build_model(cfg.network, obs, world.pheromone_max)
+    checkpoint = torch.load(checkpoint_path, weights_only=False) if resume else None
+    precision = resolve_precision(cfg.precision)
+    if checkpoint is not None and cfg.precision == "auto":
+        # Resume exactly: keep the arithmetic the run started with, wherever it resumes.
+        precision = checkpoint["network"].get("precision", precision)
+    autocast = autocast_for(precision)
     optimizer = torch.optim.Adam([
         {"params": model.actor.parameters(), "lr": cfg.lr},
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
     ], eps=cfg.adam_eps)
     value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
     update, start_update = 0, 0
+    best_validation: ValidationResult | None = None
     if resume:
-        checkpoint = torch.load(checkpoint_path, weights_only=False)
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
         value_norm.load_state_dict(checkpoint["value_norm"])
@@ -504,23 +557,36 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         random.setstate(rng["python"])
         sampler.set_state(rng["sampler"])
         update = start_update = checkpoint["update"]
+        if checkpoint.get("best_validation") is not None:
+            best_validation = ValidationResult(**checkpoint["best_validation"])
     last_good = "no checkpoint was written yet"
     if resume:
         last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
-    network_info = {"grid_shape": tuple(obs["grid"].shape[-3:]),
-                    "window": None if "pheromone" not in obs else obs["pheromone"].shape[-1],
-                    "pheromone_scale": world.pheromone_max, "config": dataclasses.asdict(cfg.network)}
+    network_info = dict(model_info(cfg.network, obs, world.pheromone_max), precision=precision)
+    validator = None
+    if cfg.validate_every:
+        validation_world = copy.deepcopy(world)
+        validator = Validator(validation_env_factory(validation_world, cfg.validation_scenarios),
+                              cfg.validation_scenarios, cfg.validation_seed, world.max_steps)
+        validation_policy = ModelPolicy(model, cfg.seed + 2, autocast)
 
     # ---------------------------------------------------------------- rollout storage
-    # The network's prepared inputs (float patches, ActorCritic.prepare): cut
+    # The network's prepared inputs (its prepare(): egocentric views or patches): cut
     # once per step for the rollout's forward pass and read by every epoch.
     T = cfg.rollout_length
     keys = [key for key in ("grid", "pheromone", "state") if key in obs]
 
-    def network_inputs(source):
-        return model.prepare(source["grid"], source.get("pheromone"), source.get("state"))
+    G = world.n_targets
 
-    storage = {key: torch.zeros((T, *value.shape), dtype=value.dtype) for key, value in network_inputs(obs).items()}
+    def network_inputs(source, found, steps):
+        """Prepared inputs of an observation whose episodes have found ``found`` targets in ``steps`` steps."""
+        return model.prepare(source["grid"], source.get("pheromone"), source.get("state"),
+                             critic_scalars(found, steps, G, world.max_steps))
+
+    def live_inputs():
+        return network_inputs(obs, env.sim.targets_found, env.sim.step_count)
+
+    storage = {key: torch.zeros((T, *value.shape), dtype=value.dtype) for key, value in live_inputs().items()}
     actions = torch.zeros((T, B, U), dtype=torch.int64)
     logprobs, values, rewards = (torch.zeros((T, B, U)) for _ in range(3))
     dones = torch.zeros((T, B))
@@ -535,6 +601,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     recent_returns, recent_success = deque(maxlen=100), deque(maxlen=100)
     window = {"returns": [], "lengths": [], "success": [], "targets": []}
     timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
+    validation_seconds = 0.0
     wall_start, row = time.perf_counter(), {}
 
     try:
@@ -549,10 +616,10 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             # ============================================================ rollout
             for t in range(T):
                 tick = time.perf_counter()
-                inputs = network_inputs(obs)
+                inputs = live_inputs()
                 for key, value in inputs.items():
                     storage[key][t].copy_(value)
-                with torch.no_grad():
+                with torch.no_grad(), autocast():
                     step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
                     values[t] = value_norm.denormalize(model.value_of(inputs))
                 actions[t], logprobs[t] = step_actions, step_logprob
@@ -570,8 +637,9 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                         # Bootstrap truncated episodes with V(final observation).
                         tick = time.perf_counter()
                         last = {key: final["observation"][key][cut] for key in keys}
-                        with torch.no_grad():
-                            tail = value_norm.denormalize(model.value_of(network_inputs(last)))
+                        last_inputs = network_inputs(last, final["targets_found"][cut], final["episode_length"][cut])
+                        with torch.no_grad(), autocast():
+                            tail = value_norm.denormalize(model.value_of(last_inputs))
                         rewards[t, ids[cut]] += cfg.gamma * tail
                         timers["rollout_forward"] += time.perf_counter() - tick
                     team_returns = final["episode_return"].sum(dim=1).tolist()
@@ -593,8 +661,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
 
             # ============================================================ advantages
             tick = time.perf_counter()
-            with torch.no_grad():
-                next_value = value_norm.denormalize(model.value_of(network_inputs(obs)))
+            with torch.no_grad(), autocast():
+                next_value = value_norm.denormalize(model.value_of(live_inputs()))
             advantages = compute_gae(rewards, values, dones[:, :, None], next_value, cfg.gamma, cfg.gae_lambda)
             returns = advantages + values
             value_norm.update(returns)
@@ -615,11 +683,15 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 order = torch.randperm(n_samples, generator=sampler)
                 for batch in order.tensor_split(cfg.minibatches):
                     inputs = {key: value[batch] for key, value in flat.items()}
-                    log_probs = F.log_softmax(model.logits_of(inputs), dim=-1)
+                    with autocast():
+                        logits, new_values = model.logits_of(inputs), model.value_of(inputs)
+                    # Masked moves have probability 0: they add nothing to the entropy and
+                    # are never the taken action, so they never enter the ratio.
+                    log_probs = F.log_softmax(logits.float(), dim=-1)
                     new_logprob = log_probs.gather(-1, flat_actions[batch].unsqueeze(-1)).squeeze(-1)
                     entropy = -(log_probs.exp() * log_probs).sum(-1).mean()
                     pg_loss, ratio = policy_loss(new_logprob, flat_logprobs[batch], flat_advantages[batch], cfg.clip)
-                    v_loss = value_loss(model.value_of(inputs), flat_old_values[batch],
+                    v_loss = value_loss(new_values.float(), flat_old_values[batch],
                                         flat_targets[batch], cfg.value_clip)
                     loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
                     _check_finite(update, f"epoch {epoch + 1}", {"policy_loss": pg_loss, "value_loss": v_loss,
@@ -643,9 +715,23 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 _check_finite(update, "after the optimiser step", {f"weights of {bad[0]}": math.nan}, last_good)
             timers["update"] += time.perf_counter() - tick
 
+            # ============================================================ validation
+            validation = None
+            if validator is not None and (update % cfg.validate_every == 0 or update == total_updates):
+                validation = validator.run(validation_policy)
+                validation_seconds += validation.seconds
+                if validation.better_than(best_validation):
+                    best_validation = validation
+                    save_atomic(policy_file(model, dict(network_info, validation=validation.to_dict(),
+                                                        update=update)), run_dir / BEST_POLICY_NAME)
+                if bar is not None:
+                    bar.write(f"update {update}: validation SR {validation.success_rate:.3f}, "
+                              f"AS {validation.average_steps:.1f} (best SR {best_validation.success_rate:.3f}, "
+                              f"AS {best_validation.average_steps:.1f})")
+
             # ============================================================ log
             env_steps = update * cfg.steps_per_update
-            if update % cfg.log_every == 0 or update == total_updates:
+            if update % cfg.log_every == 0 or update == total_updates or validation is not None:
                 elapsed = time.perf_counter() - wall_start
                 done_steps = (update - start_update) * cfg.steps_per_update * U
                 busy = sum(timers.values()) or 1.0
@@ -663,8 +749,14 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     "explained_variance": (1.0 - (flat_returns - flat_values).var().item() / variance)
                     if variance > 0 else math.nan,
                     "lr": optimizer.param_groups[0]["lr"], "value_mean": mean, "value_std": std,
+                    "val_success_rate": validation.success_rate if validation else math.nan,
+                    "val_average_steps": validation.average_steps if validation else math.nan,
+                    "val_targets_found": validation.targets_found if validation else math.nan,
+                    "best_val_success_rate": best_validation.success_rate if best_validation else math.nan,
+                    "best_val_average_steps": best_validation.average_steps if best_validation else math.nan,
                     **{f"share_{key}": value / busy for key, value in timers.items()},
                     **{f"seconds_{key}": value for key, value in timers.items()},
+                    "seconds_validation": validation_seconds,
                 }
                 log.write(row)
                 window = {key: [] for key in window}
@@ -685,6 +777,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
                             "python": random.getstate(), "sampler": sampler.get_state()},
                     "network": network_info,
+                    "best_validation": None if best_validation is None else best_validation.to_dict(),
                     "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
                 }, checkpoint_path)
                 save_atomic(policy_file(model, network_info), run_dir / POLICY_NAME)

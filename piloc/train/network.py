@@ -94,7 +94,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from piloc.train.config import NetworkConfig
+from piloc.train import features as feat
+from piloc.train.config import NetworkConfig, PaperModelConfig
 
 N_ACTIONS = 4
 
@@ -275,7 +276,7 @@ class LocalEncoder(nn.Module):
     Output: float32 [M, out_features].
     """
 
-    def __init__(self, size: int, window: int | None, pheromone_scale: float, cfg: NetworkConfig):
+    def __init__(self, size: int, window: int | None, pheromone_scale: float, cfg: PaperModelConfig):
         super().__init__()
         args = (cfg.patch, tuple(cfg.conv_channels), cfg.mixed_channels, cfg.mixed_positions)
         self.obstacles = MapEncoder(2, size, *args)
@@ -312,7 +313,7 @@ def _agents_flat(x: torch.Tensor | None) -> torch.Tensor | None:
 class Actor(nn.Module):
     """pi(a | o): prepared ``maps`` [M, Q, 3*k*k], ``pheromone`` [M, l*l, 9] or None -> logits float32 [M, 4]."""
 
-    def __init__(self, size: int, window: int | None, pheromone_scale: float, cfg: NetworkConfig):
+    def __init__(self, size: int, window: int | None, pheromone_scale: float, cfg: PaperModelConfig):
         super().__init__()
         self.encoder = LocalEncoder(size, window, pheromone_scale, cfg)
         self.head = _head(self.encoder.out_features, cfg.hidden, N_ACTIONS, 0.01)
@@ -331,11 +332,13 @@ class Critic(nn.Module):
     Output: float32 [E, U] (in the value normaliser's units).
     """
 
-    def __init__(self, size: int, window: int | None, pheromone_scale: float, cfg: NetworkConfig):
+    def __init__(self, size: int, window: int | None, pheromone_scale: float, network: NetworkConfig):
         super().__init__()
-        self.critic_input = cfg.critic_input
+        cfg = network.paper
+        self.critic_input = network.critic_input
         features = 0
         self.state_encoder = self.local_encoder = None
+        self.scalars = 2 if (network.critic_scalars and self.reads_state) else 0
         if self.reads_state:
             self.state_encoder = MapEncoder(4, size, cfg.patch, tuple(cfg.conv_channels), cfg.mixed_channels,
                                             cfg.mixed_positions)
@@ -344,10 +347,10 @@ class Critic(nn.Module):
             # features at the agent's own cell of the pooled feature grid.
             self.agent_embedding = nn.Parameter(torch.ones(cfg.conv_channels[-1]))
             self.cell_size = -(-size // self.state_encoder.pooled_side)
-        if cfg.critic_input in ("local", "state+local"):
+        if network.critic_input in ("local", "state+local"):
             self.local_encoder = LocalEncoder(size, window, pheromone_scale, cfg)
             features += self.local_encoder.out_features
-        self.head = _head(features, cfg.hidden, 1, 1.0)
+        self.head = _head(features + self.scalars, cfg.hidden, 1, 1.0)
 
     @property
     def reads_state(self) -> bool:
@@ -384,6 +387,11 @@ class Critic(nn.Module):
             parts.append(encoder.mix(per_agent))
         if self.local_encoder is not None:
             parts.append(self.local_encoder(_agents_flat(maps), _agents_flat(inputs.get("pheromone"))))
+        if self.scalars:
+            scalars = inputs.get("scalars")
+            if scalars is None:
+                raise ValueError("critic_scalars is on: give prepare() the scalars (critic_scalars())")
+            parts.append(scalars[:, None, :].expand(e, u, self.scalars).reshape(e * u, self.scalars))
         return self.head(torch.cat(parts, dim=1)).reshape(e, u)
 
 
@@ -408,7 +416,7 @@ class ActorCritic(nn.Module):
         cfg.validate()
         size = grid_shape[-1]
         self.cfg = cfg
-        self.actor = Actor(size, window, pheromone_scale, cfg)
+        self.actor = Actor(size, window, pheromone_scale, cfg.paper)
         self.critic = Critic(size, window, pheromone_scale, cfg)
 
     @classmethod
@@ -420,35 +428,45 @@ class ActorCritic(nn.Module):
         return cls(tuple(observation["grid"].shape[-3:]), window, pheromone_scale, cfg)
 
     def prepare(self, grid: torch.Tensor, pheromone: torch.Tensor | None = None,
-                state: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                state: torch.Tensor | None = None, scalars: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """The network's inputs for an observation, each sample's patches cut once.
 
         Args:
             grid: uint8 [E, U, 3, N, N]; pheromone: float32 [E, U, l, l] or None;
             state: uint8 [E, 4, N, N], or None to prepare only what the actor
-                (and a "local" critic) reads.
+                (and a "local" critic) reads;
+            scalars: float32 [E, 2] (:func:`piloc.train.egocentric.critic_scalars`),
+                read with a state when ``critic_scalars`` is on.
         Returns:
             ``maps`` float32 [E, U, Q, 3*k*k] (channels in
             :data:`PATCH_CHANNEL_ORDER`), ``pheromone`` float32 [E, U, l*l, 9]
             when given; with a state and a critic that reads it, ``state``
-            float32 [E, Q, 4*k*k] and ``cell`` int64 [E, U]. Every tensor has
-            the environment-sample axis first, so a batch of them can be
-            stored and indexed together.
+            float32 [E, Q, 4*k*k] and ``cell`` int64 [E, U] (and ``scalars``);
+            ``mask`` bool [E, U, 4], the moves the agent's own map allows.
+            Every tensor has the environment-sample axis first, so a batch of
+            them can be stored and indexed together.
         """
-        patch = self.cfg.patch
+        patch = self.cfg.paper.patch
         inputs = {"maps": cut_patches(grid[:, :, PATCH_CHANNEL_ORDER], patch)}
+        rows, cols = feat.agent_cells(grid[:, :, 2])
+        inputs["mask"] = feat.action_mask(grid[:, :, 0], rows, cols)
         if pheromone is not None:
             inputs["pheromone"] = window_patches(pheromone)
         if state is not None and self.critic.reads_state:
             inputs["state"] = cut_patches(state, patch)
             inputs["cell"] = self.critic.feature_cell(grid)
+            if self.critic.scalars:
+                if scalars is None:
+                    raise ValueError("critic_scalars is on: give prepare() the scalars (critic_scalars())")
+                inputs["scalars"] = scalars.to(torch.float32)
         return inputs
 
     def logits_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Actor logits float32 [E, U, 4] from :meth:`prepare`'s inputs."""
         maps = inputs["maps"]
         e, u = maps.shape[:2]
-        return self.actor(_agents_flat(maps), _agents_flat(inputs.get("pheromone"))).reshape(e, u, N_ACTIONS)
+        logits = self.actor(_agents_flat(maps), _agents_flat(inputs.get("pheromone"))).reshape(e, u, N_ACTIONS)
+        return feat.apply_mask(logits, inputs["mask"]) if self.cfg.action_mask else logits.float()
 
     def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Critic values float32 [E, U] (normalised units) from :meth:`prepare`'s inputs."""
@@ -458,9 +476,10 @@ class ActorCritic(nn.Module):
         """Actor logits float32 [E, U, 4] for ``grid`` [E, U, 3, N, N], ``pheromone`` [E, U, l, l]."""
         return self.logits_of(self.prepare(grid, pheromone))
 
-    def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None) -> torch.Tensor:
+    def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None,
+              scalars: torch.Tensor | None = None) -> torch.Tensor:
         """Critic values float32 [E, U] (normalised units) for an observation."""
-        return self.value_of(self.prepare(grid, pheromone, state))
+        return self.value_of(self.prepare(grid, pheromone, state, scalars))
 
 
 def flops_per_sample(model: ActorCritic, observation: dict[str, torch.Tensor]) -> dict[str, float]:

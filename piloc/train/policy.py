@@ -12,26 +12,25 @@ from pathlib import Path
 
 import torch
 
-from piloc.train.config import NetworkConfig
-from piloc.train.network import ActorCritic
+from torch import nn
+
+from piloc.train.models import model_from_info
 
 
-def policy_file(model: ActorCritic, network_info: dict) -> dict:
+def policy_file(model: nn.Module, network_info: dict) -> dict:
     """The contents of ``policy.pt``: how to build the network, and its weights."""
     return {"network": network_info, "model": model.state_dict()}
 
 
-def load_model(path, map_location: str = "cpu") -> ActorCritic:
-    """The :class:`ActorCritic` saved in a ``policy.pt`` or ``checkpoint.pt`` file, in eval mode."""
+def load_model(path, map_location: str = "cpu") -> nn.Module:
+    """The actor-critic (:mod:`piloc.train.models`) saved in a ``policy.pt`` or ``checkpoint.pt`` file, in eval mode."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no policy file at {path}; a run folder holds policy.pt and checkpoint.pt")
     saved = torch.load(path, map_location=map_location, weights_only=False)
     if not isinstance(saved, dict) or "network" not in saved or "model" not in saved:
         raise ValueError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
-    net = saved["network"]
-    model = ActorCritic(tuple(net["grid_shape"]), net["window"], net["pheromone_scale"],
-                        NetworkConfig(**net["config"]))
+    model = model_from_info(saved["network"])
     model.load_state_dict(saved["model"])
     return model.eval()
 
@@ -40,11 +39,12 @@ class TrainedPolicy:
     """The shared actor acting for every agent of a batch.
 
     Args:
-        model: a trained :class:`ActorCritic`.
+        model: a trained actor-critic (:mod:`piloc.train.models`); its logits are
+            already masked when the model was trained with ``action_mask``.
         seed: seeds the sampling of non-deterministic actions.
     """
 
-    def __init__(self, model: ActorCritic, seed: int = 0):
+    def __init__(self, model: nn.Module, seed: int = 0):
         self.model = model
         self.generator = torch.Generator().manual_seed(seed)
 

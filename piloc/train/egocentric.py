@@ -1,0 +1,231 @@
+"""The egocentric actor-critic (``model=egocentric``, the default): views centred on the agent.
+
+The paper's network (:mod:`piloc.train.network`) reads whole 60x60 maps in
+map coordinates, so the same corridor looks different at every position and
+the network must learn each one; it also only runs on 60x60 maps. This model
+reads two views cut around the agent instead:
+
+* a **local view**, the ``(2r+1) x (2r+1)`` cells around it (``r`` =
+  ``local_radius``, 10 by default), channels last:
+  free, obstacle (cells off the grid count as obstacles), staleness
+  (time-mark code / 250 on seen free cells), own trail (code / 255) and,
+  when the observation has it, the pheromone window (/ P_max) in the centre;
+* a **coarse view** of the whole map: means over ``block`` x ``block`` cells
+  (4) in a ``window`` x ``window`` grid of blocks (31) aligned on the agent,
+  of the free, obstacle and staleness channels: where the unknown and the
+  stale parts of the map lie, at any distance.
+
+Each view goes through 3x3 convolutions (local strides 1, 2, 2 and coarse
+2, 2 by default), is flattened and mapped to ``features`` units; the two are
+concatenated, then a ``hidden`` layer and the output layer. Inputs never
+depend on the map size, so a policy trained on 60x60 maps runs on 40x40 or
+80x80 maps (the coarse view then covers a smaller or larger share of the map).
+
+The critic (centralised training) reads the same two views cut from the
+**global state** around each agent: the union of all agents' maps, every
+agent's cell and the full pheromone field, plus the agent's own trail (so it
+knows which agent it values) and, with ``critic_scalars``, two numbers: the
+fraction of targets still to find and the step count / ``world.max_steps``.
+``critic_input=local`` (IPPO) gives the critic the actor's inputs instead,
+with its own weights.
+
+Shapes with ``E`` environment-samples, ``U`` agents, ``S = 2r + 1``, ``W``
+the coarse window: prepared inputs (:meth:`EgocentricActorCritic.prepare`)
+``local`` float32 [E, U, S, S, C], ``coarse`` [E, U, W, W, 3], ``mask`` bool
+[E, U, 4], and for a state critic ``state_local`` [E, U, S, S, 6],
+``state_coarse`` [E, U, W, W, 5], ``scalars`` [E, 2]. Channels-last views of
+NCHW tensors are the memory format in which oneDNN's convolutions are fast.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from piloc.train import features as feat
+from piloc.train import view_kernels as views
+from piloc.train.config import EgocentricModelConfig, NetworkConfig
+
+N_ACTIONS = 4
+
+
+def _init(layer: nn.Module, gain: float = math.sqrt(2.0)) -> nn.Module:
+    """Orthogonal weights and zero biases (CleanRL's layer_init)."""
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class ViewEncoder(nn.Module):
+    """3x3 convs (ReLU after each), flatten, FC to ``features`` (ReLU).
+
+    Input: float32 [K, S, S, C] (channels last); output float32 [K, features].
+    """
+
+    def __init__(self, in_channels: int, side: int, channels: tuple[int, ...], strides: tuple[int, ...],
+                 features: int):
+        super().__init__()
+        widths = [in_channels, *channels]
+        self.convs = nn.ModuleList(_init(nn.Conv2d(a, b, 3, stride=s, padding=1))
+                                   for a, b, s in zip(widths[:-1], widths[1:], strides))
+        for stride in strides:
+            side = (side - 1) // stride + 1
+        self.flat = channels[-1] * side * side
+        self.fc = _init(nn.Linear(self.flat, features))
+
+    def forward(self, view: torch.Tensor) -> torch.Tensor:
+        x = view.permute(0, 3, 1, 2)  # a channels-last NCHW view: no copy
+        for conv in self.convs:
+            x = conv(x).relu_()  # in place: a conv's backward does not need its output
+        return self.fc(x.flatten(1)).relu_()
+
+
+class EgoNet(nn.Module):
+    """Local and coarse view encoders, concatenated (with optional scalars), a hidden layer, an output layer."""
+
+    def __init__(self, local_channels: int, coarse_channels: int, scalars: int, out: int, out_gain: float,
+                 cfg: EgocentricModelConfig):
+        super().__init__()
+        side = 2 * cfg.local_radius + 1
+        self.local = ViewEncoder(local_channels, side, tuple(cfg.local_channels), tuple(cfg.local_strides),
+                                 cfg.features)
+        self.coarse = ViewEncoder(coarse_channels, cfg.coarse_window, tuple(cfg.coarse_channels),
+                                  tuple(cfg.coarse_strides), cfg.features)
+        self.hidden = _init(nn.Linear(2 * cfg.features + scalars, cfg.hidden))
+        self.out = _init(nn.Linear(cfg.hidden, out), out_gain)
+
+    def forward(self, local: torch.Tensor, coarse: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
+        parts = [self.local(local), self.coarse(coarse)]
+        if scalars is not None:
+            parts.append(scalars.to(parts[0].dtype))
+        hidden = self.hidden(torch.cat(parts, dim=1)).relu_()
+        # The output layer runs in float32 even under bfloat16 autocast: PPO's
+        # probability ratios compare logits of two passes, and bfloat16 logits
+        # would add rounding noise of a few percent to every ratio.
+        with torch.autocast(hidden.device.type, enabled=False):
+            return self.out(hidden.float())
+
+
+def _flat(x: torch.Tensor) -> torch.Tensor:
+    """[E, U, ...] -> [E*U, ...] (a view)."""
+    return x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
+
+
+class EgocentricActorCritic(nn.Module):
+    """The shared egocentric actor and critic (module doc).
+
+    Args:
+        window: pheromone window side ``l``, or None when the observation has no pheromone.
+        pheromone_scale: divides the raw pheromone (P_max, ``world.pheromone_max``).
+        cfg: the network settings (``cfg.model == "egocentric"``).
+
+    The same interface as the paper's :class:`~piloc.train.network.ActorCritic`:
+    :meth:`prepare` then :meth:`logits_of` / :meth:`value_of`, or
+    :meth:`logits` / :meth:`value` on raw observations.
+    """
+
+    def __init__(self, window: int | None, pheromone_scale: float, cfg: NetworkConfig):
+        super().__init__()
+        cfg.validate()
+        self.cfg, ego = cfg, cfg.egocentric
+        self.window, self.pheromone_scale = window, float(pheromone_scale)
+        self.radius = ego.local_radius
+        local_channels = 4 + (window is not None)
+        self.actor = EgoNet(local_channels, 3, 0, N_ACTIONS, 0.01, ego)
+        self.critic_input = cfg.critic_input
+        self.reads_state = cfg.critic_input == "state"
+        scalars = 2 if (cfg.critic_scalars and self.reads_state) else 0
+        if self.reads_state:
+            # free, obstacle, staleness, agents, pheromone, own trail | free, obstacle, staleness, agents, pheromone
+            self.critic = EgoNet(6, 5, scalars, 1, 1.0, ego)
+        elif cfg.critic_input == "local":
+            self.critic = EgoNet(local_channels, 3, 0, 1, 1.0, ego)
+        else:
+            raise ValueError(f"model=egocentric supports critic_input 'state' or 'local', not {cfg.critic_input!r}")
+        self.uses_scalars = scalars > 0
+
+    # ------------------------------------------------------------------ inputs
+    def prepare(self, grid: torch.Tensor, pheromone: torch.Tensor | None = None, state: torch.Tensor | None = None,
+                scalars: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The network's inputs for an observation.
+
+        Args:
+            grid: uint8 [E, U, 3, N, N]; pheromone: float32 [E, U, l, l] or None;
+            state: uint8 [E, 4, N, N], or None to prepare only what the actor
+                (and a "local" critic) reads;
+            scalars: float32 [E, 2] (:func:`critic_scalars`), read with a state
+                when ``critic_scalars`` is on.
+        Returns:
+            the tensors of the module doc, each with the environment-sample axis first.
+        """
+        ego = self.cfg.egocentric
+        e, u, _, n, _ = grid.shape
+        flat = grid.reshape(e * u, 3, n, n)
+        rows, cols = feat.agent_cells(flat[:, 2])                                     # [E*U]
+        cells = torch.stack([rows, cols], dim=1).to(torch.int32)
+        if self.window is not None and pheromone is None:
+            raise ValueError("this network reads the pheromone window but the observation has no 'pheromone'")
+        scent = None if self.window is None else pheromone.reshape(e * u, *pheromone.shape[-2:])
+        local, coarse = views.actor_views(flat, cells, scent, self.radius, ego.coarse_window, ego.coarse_block,
+                                          self.pheromone_scale)
+        inputs = {
+            "local": local.reshape(e, u, *local.shape[1:]),
+            "coarse": coarse.reshape(e, u, *coarse.shape[1:]),
+            "mask": feat.action_mask(flat[:, 0], rows, cols).reshape(e, u, N_ACTIONS),
+        }
+        if state is not None and self.reads_state:
+            local, coarse = views.state_views(state, grid, cells, self.radius, ego.coarse_window, ego.coarse_block)
+            inputs["state_local"] = local.reshape(e, u, *local.shape[1:])
+            inputs["state_coarse"] = coarse.reshape(e, u, *coarse.shape[1:])
+            if self.uses_scalars:
+                if scalars is None:
+                    raise ValueError("critic_scalars is on: give prepare() the scalars (critic_scalars())")
+                inputs["scalars"] = scalars.to(torch.float32)
+        return inputs
+
+    # ------------------------------------------------------------------ heads
+    def logits_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Actor logits float32 [E, U, 4]; masked moves get :data:`MASKED_LOGIT` when ``action_mask`` is on."""
+        local = inputs["local"]
+        e, u = local.shape[:2]
+        logits = self.actor(_flat(local), _flat(inputs["coarse"])).reshape(e, u, N_ACTIONS).float()
+        return feat.apply_mask(logits, inputs["mask"]) if self.cfg.action_mask else logits
+
+    def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Critic values float32 [E, U] (normaliser units)."""
+        if self.reads_state:
+            local = inputs.get("state_local")
+            if local is None:
+                raise ValueError("critic_input='state' reads the global state, but none was prepared")
+            e, u = local.shape[:2]
+            scalars = inputs.get("scalars")
+            if scalars is not None:
+                scalars = scalars[:, None, :].expand(e, u, scalars.shape[-1]).reshape(e * u, -1)
+            value = self.critic(_flat(local), _flat(inputs["state_coarse"]), scalars)
+        else:
+            local = inputs["local"]
+            e, u = local.shape[:2]
+            value = self.critic(_flat(local), _flat(inputs["coarse"]))
+        return value.reshape(e, u).float()
+
+    def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
+        """Actor logits float32 [E, U, 4] for ``grid`` uint8 [E, U, 3, N, N], ``pheromone`` [E, U, l, l]."""
+        return self.logits_of(self.prepare(grid, pheromone))
+
+    def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None,
+              scalars: torch.Tensor | None = None) -> torch.Tensor:
+        """Critic values float32 [E, U] (normaliser units) for an observation."""
+        return self.value_of(self.prepare(grid, pheromone, state, scalars))
+
+
+def critic_scalars(targets_found: torch.Tensor, steps: torch.Tensor, n_targets: int, max_steps: int) -> torch.Tensor:
+    """float32 [E, 2]: fraction of targets still to find, and steps / ``max_steps``.
+
+    Args:
+        targets_found: int [E]; steps: int [E] (the episode's step count).
+    """
+    left = 1.0 - targets_found.to(torch.float32) / float(n_targets)
+    return torch.stack([left, steps.to(torch.float32) / float(max_steps)], dim=1)
