@@ -393,3 +393,77 @@ def test_env_state_round_trips_and_a_checkpoint_missing_a_tensor_is_refused():
     del saved["sim"]["pheromone_cells"]
     with pytest.raises(ValueError, match=r"no environment tensor 'pheromone_cells'.*older piloc"):
         mappo.load_env_state_dict(other, saved)
+
+
+def validating_env(world, batch_size):
+    return PilocEnv(world, MAPS, batch_size=batch_size, autoreset=False)
+
+
+def test_validation_changes_nothing_in_training_and_keeps_the_best_policy(tmp_path):
+    plain = tiny_config(total_env_steps=4 * 8 * 4)
+    validated = tiny_config(total_env_steps=4 * 8 * 4, validate_every=2, validation_scenarios=6)
+    train(plain, WORLD, tmp_path / "plain", env_factory=tiny_env)
+    train(validated, WORLD, tmp_path / "validated", env_factory=tiny_env, validation_env_factory=validating_env)
+    a = torch.load(tmp_path / "plain" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "validated" / "checkpoint.pt", weights_only=False)
+    assert all(torch.equal(a[name], b["model"][name]) for name in a), "validation left training untouched"
+    with open(tmp_path / "validated" / "metrics.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    validated_rows = [row for row in rows if row["val_success_rate"]]
+    assert [int(row["update"]) for row in validated_rows] == [2, 4]
+    best = max(validated_rows, key=lambda row: (float(row["val_success_rate"]), -float(row["val_average_steps"])))
+    saved_best = torch.load(tmp_path / "validated" / "policy-best.pt", weights_only=False)
+    assert saved_best["network"]["validation"]["success_rate"] == pytest.approx(float(best["val_success_rate"]))
+    assert b["best_validation"]["success_rate"] == pytest.approx(float(best["val_success_rate"]))
+    assert load_policy(tmp_path / "validated" / "policy-best.pt").act(
+        tiny_env(WORLD, 2).reset(seed=1), deterministic=True).shape == (2, 2)
+
+
+def test_the_same_validation_twice_gives_the_same_result():
+    from piloc.train.validation import ModelPolicy, Validator
+    from piloc.train.models import build_model
+
+    env = validating_env(WORLD, 5)
+    model = build_model(TINY_NET, env.reset(seed=0), WORLD.pheromone_max)
+    validator = Validator(env, 5, 3, WORLD.max_steps)
+    policy = ModelPolicy(model, 7, mappo.autocast_for("float32"))
+    first, second = validator.run(policy), validator.run(policy)
+    assert (first.success_rate, first.average_steps) == (second.success_rate, second.average_steps)
+
+
+def test_a_time_limit_stops_the_run_after_the_update_that_crosses_it(tmp_path):
+    config = tiny_config(total_env_steps=4 * 8 * 50, time_limit_minutes=1e-6, validate_every=10,
+                         validation_scenarios=4)
+    row = train(config, WORLD, tmp_path, env_factory=tiny_env, validation_env_factory=validating_env)
+    assert row["update"] == 1, "stopped after the first update"
+    assert row["val_success_rate"] == row["val_success_rate"], "validated at the end"
+    checkpoint = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert checkpoint["update"] == 1 and checkpoint["wall_time"] > 0
+
+
+def test_wall_time_counts_on_across_a_resume(tmp_path):
+    train(tiny_config(total_env_steps=4 * 8 * 2), WORLD, tmp_path, env_factory=tiny_env)
+    before = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["wall_time"]
+    row = train(tiny_config(total_env_steps=4 * 8 * 3), WORLD, tmp_path, resume=True, env_factory=tiny_env)
+    assert row["update"] == 3 and row["wall_time"] > before
+
+
+@pytest.mark.parametrize("precision", ["bfloat16", "float32"])
+def test_each_precision_trains_and_is_recorded_in_the_policy(tmp_path, precision):
+    train(tiny_config(total_env_steps=4 * 8 * 2, precision=precision), WORLD, tmp_path, env_factory=tiny_env)
+    saved = torch.load(tmp_path / "policy.pt", weights_only=False)
+    assert saved["network"]["precision"] == precision
+
+
+def test_auto_precision_is_bfloat16_exactly_where_the_cpu_has_amx(monkeypatch):
+    monkeypatch.setattr(mappo, "cpu_has_amx", lambda: True)
+    assert mappo.resolve_precision("auto") == "bfloat16"
+    monkeypatch.setattr(mappo, "cpu_has_amx", lambda: False)
+    assert mappo.resolve_precision("auto") == "float32"
+    assert mappo.resolve_precision("bfloat16") == "bfloat16"
+
+
+def test_the_paper_model_trains_too(tmp_path):
+    train(tiny_config(total_env_steps=4 * 8 * 2, network=TINY_PAPER_NET), WORLD, tmp_path, env_factory=tiny_env)
+    model = load_model(tmp_path / "policy.pt")
+    assert model.cfg.model == "paper" and not model.cfg.action_mask

@@ -16,9 +16,20 @@ def add_commands(subparsers) -> None:
                               add_help=False)
     train.add_argument("overrides", nargs="*", help="passed to python -m piloc.train.bench (try --help)")
     train.set_defaults(handler=_train_bench, passthrough=("bench", "train"))
+    quality = groups.add_parser("quality", help="time to quality: minutes and agent-steps until a run's validation "
+                                                "SR reached 90%%, 95%% and Frontier's level")
+    quality.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders (metrics.csv, config.yaml)")
+    quality.set_defaults(handler=_quality)
 
 
 def _train_bench(args) -> int:
     from piloc.train import bench
 
     return bench.main(args.overrides)
+
+
+def _quality(args) -> int:
+    from piloc.train.quality import quality_table
+
+    print(quality_table(args.run_dirs))
+    return 0

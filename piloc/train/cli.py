@@ -126,7 +126,23 @@ def _curve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ship(args: argparse.Namespace) -> int:
+    from piloc.train.ship import ship_policy
+
+    for path in ship_policy(args.run_dir, args.name, args.out, best=not args.last):
+        print(f"wrote {path}")
+    return 0
+
+
 def add_commands(subparsers) -> None:
+    ship = subparsers.add_parser("ship-policy", help="copy a run's policy, config, metrics and curve into a "
+                                                     "policies folder (piloc/policies layout)")
+    ship.add_argument("run_dir", help="run folder")
+    ship.add_argument("--name", required=True, help="file stem, e.g. piloc-seed2 (see piloc.experiments.shipped)")
+    ship.add_argument("--out", default=None, help="policies folder (default: the package's piloc/policies)")
+    ship.add_argument("--last", action="store_true", help="ship policy.pt (the last update) instead of the best "
+                                                          "by validation, policy-best.pt")
+    ship.set_defaults(handler=_ship)
     curve = subparsers.add_parser("train-curve", help="plot a run's training curve (return, success, curriculum)")
     curve.add_argument("run_dir", help="run folder holding metrics.csv")
     curve.add_argument("--out", default="training-curve.png", help="PNG to write")

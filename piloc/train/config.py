@@ -71,9 +71,9 @@ class EgocentricModelConfig:
     #: agent; 31 blocks of 4 cells reach every cell of a 60x60 map from anywhere.
     coarse_window: int = 31
     #: Output channels of the coarse view's 3x3 convolutions, in order.
-    coarse_channels: tuple[int, ...] = (16, 32)
-    #: Stride of each of those convolutions.
-    coarse_strides: tuple[int, ...] = (2, 2)
+    coarse_channels: tuple[int, ...] = (16, 32, 32)
+    #: Stride of each of those convolutions (31 -> 16 -> 8 -> 4 blocks).
+    coarse_strides: tuple[int, ...] = (2, 2, 2)
     #: Units each view's encoder ends with (an FC layer on its flattened convs).
     features: int = 256
     #: Width of the hidden layer after the views are concatenated.
@@ -161,6 +161,10 @@ class TrainConfig:
     #: Stop after this many environment steps (one step of one environment; each
     #: covers ``n_agents`` agent-steps). Rounded up to whole updates.
     total_env_steps: int = 20_000_000
+    #: Also stop once the run's wall time (all resumed parts together) reaches this many
+    #: minutes, after the update that crosses it (0: no time limit). The run's budget is
+    #: then what it reached, recorded in metrics.csv; rerun it with that total_env_steps.
+    time_limit_minutes: float = 0.0
     #: Environments stepped together (the batch of the simulator).
     num_envs: int = 64
     #: Steps per environment per update; one update trains on num_envs * rollout_length
@@ -284,6 +288,8 @@ class TrainConfig:
             )
         if self.precision not in PRECISIONS:
             raise ValueError(f"train.precision={self.precision!r} is not known; allowed: {', '.join(PRECISIONS)}")
+        if not isinstance(self.time_limit_minutes, (int, float)) or not self.time_limit_minutes >= 0:
+            raise ValueError(f"train.time_limit_minutes={self.time_limit_minutes!r} must be 0 (none) or positive")
         for key in ("validate_every", "validation_seed"):
             value = getattr(self, key)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:

@@ -15,9 +15,11 @@ reads two views cut around the agent instead:
   of the free, obstacle and staleness channels: where the unknown and the
   stale parts of the map lie, at any distance.
 
-Each view goes through 3x3 convolutions (local strides 1, 2, 2 and coarse
-2, 2 by default), is flattened and mapped to ``features`` units; the two are
-concatenated, then a ``hidden`` layer and the output layer. Inputs never
+Each view goes through 3x3 convolutions (by default 16, 32, 32 channels;
+local strides 1, 2, 2: 21 -> 21 -> 11 -> 6 cells; coarse strides 2, 2, 2:
+31 -> 16 -> 8 -> 4 blocks), is flattened and mapped to ``features`` (256)
+units; the two are concatenated, then a ``hidden`` (256) layer and the
+output layer. About 0.6 M parameters each for the actor and the critic. Inputs never
 depend on the map size, so a policy trained on 60x60 maps runs on 40x40 or
 80x80 maps (the coarse view then covers a smaller or larger share of the map).
 
@@ -80,7 +82,10 @@ class ViewEncoder(nn.Module):
         x = view.permute(0, 3, 1, 2)  # a channels-last NCHW view: no copy
         for conv in self.convs:
             x = conv(x).relu_()  # in place: a conv's backward does not need its output
-        return self.fc(x.flatten(1)).relu_()
+        # Flatten in the channels-last order the convs wrote (no copy). Flattening
+        # the NCHW view would copy, and its gradient would come back in the other
+        # memory format, where ReLU's backward runs ten times slower.
+        return self.fc(x.permute(0, 2, 3, 1).flatten(1)).relu_()
 
 
 class EgoNet(nn.Module):

@@ -67,7 +67,7 @@ CONFIG_NAME = "config.yaml"
 METRICS_NAME = "metrics.csv"
 # Config keys that may differ between a run and its resumption.
 RESUMABLE_CHANGES = {"total_env_steps", "checkpoint_every", "log_every", "progress", "torch_threads",
-                     "stop_at_curriculum_end", "validate_every"}
+                     "stop_at_curriculum_end", "validate_every", "time_limit_minutes"}
 
 
 class TrainingDiverged(FloatingPointError):
@@ -602,6 +602,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     window = {"returns": [], "lengths": [], "success": [], "targets": []}
     timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
     validation_seconds = 0.0
+    # Wall time counts across resumes: the checkpoint carries what earlier processes spent.
+    wall_before = checkpoint.get("wall_time", 0.0) if checkpoint is not None else 0.0
     wall_start, row = time.perf_counter(), {}
 
     try:
@@ -716,8 +718,11 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             timers["update"] += time.perf_counter() - tick
 
             # ============================================================ validation
+            out_of_time = bool(cfg.time_limit_minutes) and \
+                wall_before + time.perf_counter() - wall_start >= 60.0 * cfg.time_limit_minutes
             validation = None
-            if validator is not None and (update % cfg.validate_every == 0 or update == total_updates):
+            last = update == total_updates or out_of_time
+            if validator is not None and (update % cfg.validate_every == 0 or last):
                 validation = validator.run(validation_policy)
                 validation_seconds += validation.seconds
                 if validation.better_than(best_validation):
@@ -732,7 +737,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             # ============================================================ log
             env_steps = update * cfg.steps_per_update
             if update % cfg.log_every == 0 or update == total_updates or validation is not None:
-                elapsed = time.perf_counter() - wall_start
+                run_time = time.perf_counter() - wall_start
                 done_steps = (update - start_update) * cfg.steps_per_update * U
                 busy = sum(timers.values()) or 1.0
                 flat_values, flat_returns = values.flatten(), returns.flatten()
@@ -740,7 +745,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 mean, std = value_norm.mean_std()
                 row = {
                     "update": update, "env_steps": env_steps, "agent_steps": env_steps * U,
-                    "wall_time": round(elapsed, 3), "agent_steps_per_s": done_steps / max(elapsed, 1e-9),
+                    "wall_time": round(wall_before + run_time, 3),
+                    "agent_steps_per_s": done_steps / max(run_time, 1e-9),
                     "episodes": len(window["returns"]), "episode_return": _mean(window["returns"]),
                     "episode_length": _mean(window["lengths"]), "success_rate": _mean(window["success"]),
                     "targets_found": _mean(window["targets"]), "curriculum_limit": env.config.max_steps,
@@ -768,6 +774,9 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
 
             # ============================================================ checkpoint
             finished = cfg.curriculum and cfg.stop_at_curriculum_end and curriculum.finished
+            if out_of_time and bar is not None:
+                bar.write(f"update {update}: train.time_limit_minutes={cfg.time_limit_minutes} reached; stopping")
+            finished = finished or out_of_time
             if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
                 save_atomic({
                     "update": update, "env_steps": env_steps,
@@ -778,6 +787,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                             "python": random.getstate(), "sampler": sampler.get_state()},
                     "network": network_info,
                     "best_validation": None if best_validation is None else best_validation.to_dict(),
+                    "wall_time": wall_before + time.perf_counter() - wall_start,
                     "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
                 }, checkpoint_path)
                 save_atomic(policy_file(model, network_info), run_dir / POLICY_NAME)

@@ -305,6 +305,14 @@ def _head(in_features: int, hidden: int, out: int, out_gain: float) -> nn.Sequen
     return nn.Sequential(_init(nn.Linear(in_features, hidden)), nn.ReLU(), _init(nn.Linear(hidden, out), out_gain))
 
 
+def _run_head(head: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """A :func:`_head`, its output layer in float32 even under bfloat16 autocast (PPO compares the
+    logits of two passes; bfloat16 rounding would add noise of a few percent to every ratio)."""
+    hidden = head[1](head[0](x))
+    with torch.autocast(hidden.device.type, enabled=False):
+        return head[2](hidden.float())
+
+
 def _agents_flat(x: torch.Tensor | None) -> torch.Tensor | None:
     """[E, U, ...] -> [E*U, ...] (a view)."""
     return None if x is None else x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
@@ -319,7 +327,7 @@ class Actor(nn.Module):
         self.head = _head(self.encoder.out_features, cfg.hidden, N_ACTIONS, 0.01)
 
     def forward(self, maps: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
-        return self.head(self.encoder(maps, pheromone))
+        return _run_head(self.head, self.encoder(maps, pheromone))
 
 
 class Critic(nn.Module):
@@ -383,7 +391,8 @@ class Critic(nn.Module):
             # Out of place: the in-place form on repeat_interleave's result (a
             # view) would make autograd copy the whole tensor back.
             per_agent = per_agent.index_put((samples, inputs["cell"].reshape(-1)),
-                                            self.agent_embedding.expand(per_agent.shape[0], -1), accumulate=True)
+                                            self.agent_embedding.to(per_agent.dtype).expand(per_agent.shape[0], -1),
+                                            accumulate=True)
             parts.append(encoder.mix(per_agent))
         if self.local_encoder is not None:
             parts.append(self.local_encoder(_agents_flat(maps), _agents_flat(inputs.get("pheromone"))))
@@ -391,8 +400,8 @@ class Critic(nn.Module):
             scalars = inputs.get("scalars")
             if scalars is None:
                 raise ValueError("critic_scalars is on: give prepare() the scalars (critic_scalars())")
-            parts.append(scalars[:, None, :].expand(e, u, self.scalars).reshape(e * u, self.scalars))
-        return self.head(torch.cat(parts, dim=1)).reshape(e, u)
+            parts.append(scalars[:, None, :].expand(e, u, self.scalars).reshape(e * u, self.scalars).to(parts[0].dtype))
+        return _run_head(self.head, torch.cat(parts, dim=1)).reshape(e, u)
 
 
 class ActorCritic(nn.Module):

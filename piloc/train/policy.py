@@ -17,9 +17,17 @@ from torch import nn
 from piloc.train.models import model_from_info
 
 
-def policy_file(model: nn.Module, network_info: dict) -> dict:
-    """The contents of ``policy.pt``: how to build the network, and its weights."""
-    return {"network": network_info, "model": model.state_dict()}
+def policy_file(model: nn.Module, network_info: dict, actor_only: bool = False) -> dict:
+    """The contents of ``policy.pt``: how to build the network, and its weights.
+
+    ``actor_only`` keeps only the actor's weights (half the size): enough to
+    act and evaluate, which is what shipped policies are for; the critic of
+    a model loaded from such a file is freshly initialised.
+    """
+    weights = model.state_dict()
+    if actor_only:
+        weights = {name: value for name, value in weights.items() if name.startswith("actor.")}
+    return {"network": network_info, "model": weights, "parts": ["actor"] if actor_only else ["actor", "critic"]}
 
 
 def load_model(path, map_location: str = "cpu") -> nn.Module:
@@ -31,8 +39,26 @@ def load_model(path, map_location: str = "cpu") -> nn.Module:
     if not isinstance(saved, dict) or "network" not in saved or "model" not in saved:
         raise ValueError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
     model = model_from_info(saved["network"])
-    model.load_state_dict(saved["model"])
+    if saved.get("parts", ["actor", "critic"]) == ["actor"]:
+        missing, unexpected = model.load_state_dict(saved["model"], strict=False)
+        if unexpected or any(not name.startswith("critic.") for name in missing):
+            raise ValueError(f"{path}: the actor's weights do not fit its recorded network "
+                             f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+    else:
+        model.load_state_dict(saved["model"])
     return model.eval()
+
+
+def export_policy(source, destination) -> Path:
+    """Write the actor of a ``policy.pt`` / ``checkpoint.pt`` as an actor-only policy file (atomically)."""
+    from piloc.train.mappo import save_atomic
+
+    saved = torch.load(Path(source), map_location="cpu", weights_only=False)
+    model = load_model(source)
+    destination = Path(destination)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    save_atomic(policy_file(model, saved["network"], actor_only=True), destination)
+    return destination
 
 
 class TrainedPolicy:

@@ -85,20 +85,24 @@ class Validator:
         self.env, self.seed, self.max_steps = env, seed, max_steps
         self.map_ids, self.env_seeds = draw_scenarios(seed, scenarios, env.sim.n_maps)
 
-    def run(self, policy: ModelPolicy) -> ValidationResult:
+    def run(self, policy) -> ValidationResult:
+        """Play the scenarios with ``policy`` (a :class:`ModelPolicy`, or any evaluator policy)."""
         from time import perf_counter
 
         from piloc.eval.runner import play_batch
 
         started = perf_counter()
         self.env.config.max_steps = self.max_steps
-        policy.generator.manual_seed(policy.seed)
-        was_training = policy.model.training
-        policy.model.eval()
+        model = getattr(policy, "model", None)
+        if model is not None:
+            policy.generator.manual_seed(policy.seed)
+            was_training = model.training
+            model.eval()
         try:
             episodes = play_batch(self.env, policy, self.map_ids, self.env_seeds)
         finally:
-            policy.model.train(was_training)
+            if model is not None:
+                model.train(was_training)
         records = EpisodeRecords(episodes["success"], episodes["steps"], episodes["targets_found"],
                                  episodes["messages"], episodes["bytes"])
         metrics = compute_metrics(records, self.max_steps, 0.95, 1, 0, self.env.config.n_targets)

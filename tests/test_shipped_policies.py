@@ -1,0 +1,61 @@
+"""Every shipped policy loads, comes with its run's record, and is the model its record says."""
+
+import dataclasses
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from piloc.experiments import shipped
+from piloc.experiments.common import POLICY_DIR
+from piloc.train.config import NetworkConfig
+from piloc.train.policy import load_model
+
+#: The files the learning issue ships (MASAC and QMIX belong to the off-policy issue).
+REQUIRED = ["piloc", "piloc-seed2", "piloc-seed3", "piloc-paper", "ippo", "piloc-ph", "piloc-com", "piloc-com-ph",
+            "piloc-3agents", "piloc-4agents", "piloc-5agents"]
+SHIPPED = [stem for stem in shipped.all_stems() if (POLICY_DIR / f"{stem}.pt").is_file()]
+
+
+def test_every_row_of_the_papers_tables_has_a_shipped_policy():
+    missing = [stem for stem in REQUIRED if stem not in SHIPPED]
+    assert not missing, f"not shipped: {missing}"
+
+
+@pytest.mark.parametrize("stem", SHIPPED)
+def test_a_shipped_policy_comes_with_its_config_metrics_and_curve(stem):
+    for suffix in (".yaml", "-metrics.csv", "-training-curve.png"):
+        assert (POLICY_DIR / f"{stem}{suffix}").is_file(), f"{stem}{suffix}"
+    header = (POLICY_DIR / f"{stem}-metrics.csv").read_text().splitlines()[0].split(",")
+    assert "val_success_rate" in header and "agent_steps" in header
+
+
+@pytest.mark.parametrize("stem", SHIPPED)
+def test_a_shipped_policy_is_the_model_its_recorded_config_names(stem):
+    model = load_model(POLICY_DIR / f"{stem}.pt")
+    saved = torch.load(POLICY_DIR / f"{stem}.pt", weights_only=True)
+    assert saved["parts"] == ["actor"], "shipped policies keep the actor only"
+    recorded = OmegaConf.load(POLICY_DIR / f"{stem}.yaml")
+    network = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(NetworkConfig), recorded.train.network))
+    assert dataclasses.asdict(model.cfg) == dataclasses.asdict(network)
+    with_pheromone = bool(recorded.world.pheromone_observation)
+    assert (model.window is not None) == with_pheromone
+    assert saved["network"]["window"] == (recorded.world.pheromone_window or 11 if with_pheromone else None)
+
+
+def test_the_ablation_and_scalability_policies_were_trained_in_their_own_worlds():
+    for variant, stems in shipped.ABLATION.items():
+        for stem in stems:
+            if stem in SHIPPED:
+                assert OmegaConf.load(POLICY_DIR / f"{stem}.yaml").name == variant, stem
+    for agents, stem in shipped.SCALABILITY.items():
+        if stem in SHIPPED:
+            assert OmegaConf.load(POLICY_DIR / f"{stem}.yaml").world.n_agents == agents, stem
+    seeds = [OmegaConf.load(POLICY_DIR / f"{stem}.yaml").train.seed for stem in shipped.COMPARISON["PILOC"]
+             if stem in SHIPPED]
+    assert len(set(seeds)) == len(seeds), "each PILOC file is its own training seed"
+    if "piloc-paper" in SHIPPED:
+        recorded = OmegaConf.load(POLICY_DIR / "piloc-paper.yaml").train.network
+        assert recorded.model == "paper" and not recorded.action_mask
+    if "ippo" in SHIPPED:
+        assert OmegaConf.load(POLICY_DIR / "ippo.yaml").train.network.critic_input == "local"
