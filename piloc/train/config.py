@@ -257,7 +257,7 @@ class TrainConfig:
 
     # ------------------------------------------------------------ validation (piloc.train.validation)
     #: Validate every this many updates (and after the last); 0 turns validation off.
-    validate_every: int = 20
+    validate_every: int = 40
     #: Scenarios per validation, drawn from the train split (never the test split).
     validation_scenarios: int = 128
     #: Seed of the validation scenario draw (the same scenarios at every validation).

@@ -586,7 +586,16 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     def live_inputs():
         return network_inputs(obs, env.sim.targets_found, env.sim.step_count)
 
-    storage = {key: torch.zeros((T, *value.shape), dtype=value.dtype) for key, value in live_inputs().items()}
+    def stored_dtype(key: str, value: torch.Tensor) -> torch.dtype:
+        # Under bfloat16 autocast the views feed convolutions, which round them to bfloat16
+        # anyway: storing them rounded halves the update's memory traffic and gives the
+        # update the very inputs the rollout's forward pass used.
+        if precision == "bfloat16" and value.dtype == torch.float32 and value.dim() >= 4:
+            return torch.bfloat16
+        return value.dtype
+
+    storage = {key: torch.zeros((T, *value.shape), dtype=stored_dtype(key, value))
+               for key, value in live_inputs().items()}
     actions = torch.zeros((T, B, U), dtype=torch.int64)
     logprobs, values, rewards = (torch.zeros((T, B, U)) for _ in range(3))
     dones = torch.zeros((T, B))
