@@ -102,6 +102,15 @@ nav:
           - piloc.eval.policies: reference/api/eval-policies.md
           - piloc.eval.runner: reference/api/eval-runner.md
           - piloc.train.config: reference/api/train-config.md
+          - piloc.train.models: reference/api/train-models.md
+          - piloc.train.egocentric: reference/api/train-egocentric.md
+          - piloc.train.features: reference/api/train-features.md
+          - piloc.train.view_kernels: reference/api/train-view_kernels.md
+          - piloc.train.validation: reference/api/train-validation.md
+          - piloc.train.policy: reference/api/train-policy.md
+          - piloc.train.ship: reference/api/train-ship.md
+          - piloc.train.quality: reference/api/train-quality.md
+          - piloc.experiments.shipped: reference/api/experiments-shipped.md
           - piloc.pettingzoo_env: reference/api/pettingzoo_env.md
   - Explanation:
       - Architecture: explanation/architecture.md

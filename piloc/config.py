@@ -19,17 +19,30 @@ schema when the plugin is built.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, ListConfig, OmegaConf
-from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import (
+    ConfigAttributeError,
+    ConfigKeyError,
+    OmegaConfBaseException,
+    ValidationError,
+)
 
+from piloc import plugin_manager
+from piloc.eval.config import EvalConfig
 from piloc.sim.config import WorldConfig
 from piloc.train.config import TrainConfig
+from piloc.validation import ConfigError, validate_params
+
+__all__ = ["ExperimentConfig", "MapsConfig", "PluginChoice", "RewardChoice", "ConfigError", "load_config",
+           "train_config", "world_config", "validate_params", "experiment_names", "group_choices", "to_yaml"]
+
 
 def _config_root() -> Path:
     """The ``configs/`` folder: the checkout's when run from one, else the installed copy."""
@@ -100,12 +113,11 @@ class ExperimentConfig:
     rewards: dict[str, RewardChoice] = field(default_factory=dict)
     fallback: PluginChoice = field(default_factory=PluginChoice)
     train: TrainConfig = field(default_factory=TrainConfig)
-    #: Evaluation settings (schema: piloc.eval.config.EvalConfig).
-    eval: dict[str, Any] = field(default_factory=dict)
-
-
-class ConfigError(ValueError):
-    """A config file or override is wrong; the message names the key."""
+    #: Evaluation settings (SPEC's protocol by default; piloc.eval.config.EvalConfig).
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    #: Written by piloc, read by nobody when building: which plugin, distribution and
+    #: version each comm / reward / fallback choice resolved to (see resolve_plugins).
+    plugins: dict[str, Any] = field(default_factory=dict)
 
 
 def schema() -> DictConfig:
@@ -135,17 +147,25 @@ def _group_file(group: str, choice: str) -> DictConfig:
     if group not in GROUPS:
         raise ConfigError(f"unknown config group {group!r}; groups are {', '.join(GROUPS)}")
     path = CONFIG_ROOT / group / f"{choice}.yaml"
-    if not path.exists() and group in PLUGIN_GROUPS:
+    if path.exists():
+        return _read_yaml(path)
+    files = group_choices(group)
+    if group in PLUGIN_GROUPS:
         # A plugin without a shipped file (a third-party one, say) is chosen with its defaults.
-        from piloc.plugin_manager import registry
-
-        if choice in registry(PLUGIN_GROUPS[group]):
+        plugin_manager.require_healthy()
+        installed = sorted(plugin_manager.registry(PLUGIN_GROUPS[group]))
+        if choice in installed:
             return OmegaConf.create({"name": choice})
-    if not path.exists():
+        close = difflib.get_close_matches(choice, sorted(set(installed) | set(files)), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ConfigError(
-            f"no {group} config named {choice!r}; available: {', '.join(group_choices(group))}"
+            f"{group}={choice}: no installed {group} plugin and no configs/{group}/{choice}.yaml{hint} "
+            f"Installed {group} plugins: {', '.join(installed) or 'none'} (`piloc plugins` lists them; "
+            "a plugin distribution must be pip-installed to be found)"
         )
-    return _read_yaml(path)
+    close = difflib.get_close_matches(choice, files, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise ConfigError(f"no {group} config named {choice!r}{hint} Available: {', '.join(files)}")
 
 
 def _experiment_path(name_or_path: str) -> Path:
@@ -242,27 +262,50 @@ def world_config(config: DictConfig) -> WorldConfig:
     return OmegaConf.to_object(config.world).validate()
 
 
-def validate_params(params_schema: type, values, where: str):
-    """Check plugin parameters against the plugin's dataclass; return an instance.
+def with_fallback(config: DictConfig, name: str | None) -> DictConfig:
+    """``config`` with fallback planner ``name``, exactly as the override ``fallback=NAME`` would pick it.
 
-    Raises ConfigError naming ``where.key`` for unknown keys (with the closest
-    valid key) and wrong types.
+    The same name keeps the config's ``fallback.params``; another name takes
+    its ``configs/fallback/NAME.yaml`` (or an installed plugin's defaults).
+    ``None`` returns ``config`` unchanged.
     """
-    if isinstance(values, (DictConfig, ListConfig)):
-        values = OmegaConf.to_container(values, resolve=True)
-    values = dict(values or {})
-    known = [f.name for f in dataclasses.fields(params_schema)]
-    for key in values:
-        if key not in known:
-            close = difflib.get_close_matches(key, known, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            allowed = ", ".join(known) or "none"
-            raise ConfigError(f"{where}: unknown key {key!r}{hint} (allowed: {allowed})")
-    try:
-        merged = OmegaConf.merge(OmegaConf.structured(params_schema), values)
-    except ValidationError as error:
-        raise ConfigError(f"{where}.{error.full_key}: {error.msg.splitlines()[0]}") from error
-    return OmegaConf.to_object(merged)
+    if name is None or name == config.fallback.name:
+        return config
+    config = copy.deepcopy(config)
+    config.fallback = _merge(OmegaConf.structured(PluginChoice), _group_file("fallback", name), f"fallback/{name}.yaml")
+    return config
+
+
+def _plugin_record(kind: str, name: str) -> dict:
+    provided = plugin_manager.lookup(kind, name)
+    distribution, version = plugin_manager.distribution(provided.plugin)
+    return {"name": name, "plugin": provided.plugin, "distribution": distribution, "version": version}
+
+
+def resolve_plugins(config: DictConfig) -> DictConfig:
+    """A copy of ``config`` with every plugin choice complete and recorded.
+
+    Each ``params`` (comm, every reward term, fallback) is checked against its
+    plugin's schema and filled with the plugin's defaults, and the
+    ``plugins`` section records the plugin, distribution and version each
+    name resolved to. Raises ConfigError for a bad option, naming it.
+    """
+    plugin_manager.require_healthy()
+    config = copy.deepcopy(config)
+    record = {}
+    choices = [("comm", "comm", config.comm), ("fallback", "fallback", config.fallback)]
+    choices += [("reward", f"rewards.{label}", choice) for label, choice in config.rewards.items()]
+    for kind, where, choice in choices:
+        provided = plugin_manager.lookup(kind, str(choice.name))
+        values = validate_params(provided.registration.params, choice.params, f"{where}.params")
+        choice.params = OmegaConf.create(dataclasses.asdict(values))
+        entry = _plugin_record(kind, str(choice.name))
+        if kind == "reward":
+            record.setdefault("rewards", {})[where.split(".", 1)[1]] = entry
+        else:
+            record[kind] = entry
+    config.plugins = record
+    return config
 
 
 def to_yaml(config: DictConfig) -> str:

@@ -14,16 +14,22 @@ def show_plugins(args) -> int:
         return 0
     for record in records:
         print(f"{record['plugin']}  ({record['distribution']} {record['version']})")
+        if record["broken"]:
+            print(f"  BROKEN: {record['broken']}")
+            continue
         print(f"  hooks: {', '.join(record['hooks']) or '-'}")
-        for kind, names in record["provides"].items():
-            print(f"  {kind}: {', '.join(names)}")
+        for kind, entries in record["provides"].items():
+            print(f"  {kind}: {', '.join(entry['name'] for entry in entries)}")
+            for entry in entries:
+                if entry["description"]:
+                    print(f"    {entry['name']}: {entry['description']}")
     return 0
 
 
 def show_config(args) -> int:
-    from piloc.config import load_config, to_yaml
+    from piloc.config import load_config, resolve_plugins, to_yaml
 
-    print(to_yaml(load_config(args.experiment, args.overrides)), end="")
+    print(to_yaml(resolve_plugins(load_config(args.experiment, args.overrides))), end="")
     return 0
 
 

@@ -28,79 +28,19 @@ their rewards are 0 and they stay ``terminated``/``truncated`` until ``reset``.
 
 from __future__ import annotations
 
-import functools
-
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 
-from piloc.plugin_api import CommStrategy
+from piloc import plugin_checks
+from piloc.plugin_api import CommStrategy, FallbackPlanner, PluginError, RewardTerm
 from piloc.sim import hashing
 from piloc.sim import kernels as K
-from piloc.sim.config import WorldConfig
-from piloc.sim.simulator import Simulator, range_limit
+from piloc.sim import reward as fused_reward
+from piloc.sim.simulator import Simulator
 
 OBSERVATION_KEYS = ("grid", "pheromone", "state")
-
-
-def within_range(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
-    """bool [B, U, U]: True where agents i != j are within Euclidean ``comm_range`` cells.
-
-    Args:
-        positions: int32 [B, U, 2] agent cells.
-    """
-    # Integer squared distances against floor(c^2): the same test as
-    # distance <= c, in a few integer tensor operations.
-    delta = positions[:, :, None, :] - positions[:, None, :, :]
-    distance_sq = (delta * delta).sum(-1, dtype=torch.int32)
-    linked = distance_sq <= range_limit(comm_range)
-    linked &= _off_diagonal(positions.shape[1], positions.device)
-    return linked
-
-
-def range_links(positions: torch.Tensor, comm_range: float) -> torch.Tensor:
-    """uint8 [B, U, U]: :func:`within_range` as the link mask the simulator reads."""
-    return within_range(positions, comm_range).view(torch.uint8)
-
-
-@functools.lru_cache(maxsize=None)
-def _off_diagonal(agents: int, device) -> torch.Tensor:
-    """bool [U, U], True off the diagonal (cached: it is the same every step)."""
-    return ~torch.eye(agents, dtype=torch.bool, device=device)
-
-
-class RangeComm:
-    """The default comm strategy: single-hop links between agents within ``comm_range``."""
-
-    def __init__(self, comm_range: float, map_size: int):
-        self.comm_range = comm_range
-        self.range_links = comm_range  # links() is the range graph: the step kernel may build it
-        self.message_bytes = 5 * map_size**2
-
-    def links(self, positions: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
-        return range_links(positions, self.comm_range)
-
-    def cost(self, links: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return CommStrategy.cost(self, links)
-
-
-# Costs that charge message_bytes for each off-diagonal nonzero link: the step
-# kernel counts those links itself, so PilocEnv.step does not call them.
-_ONE_MESSAGE_PER_LINK = (RangeComm.cost, CommStrategy.cost)
-
-
-def spec_reward(quantities: dict[str, torch.Tensor]) -> torch.Tensor:
-    """float32 [B, U]: SPEC's r_e + r_re + r_co + r_ph with the paper's weights."""
-    explore = 0.5 * quantities["newly_revealed"].to(torch.float32)
-    reexplore = torch.where(quantities["found_by_agent"] > 0, 0.1, 0.01 * quantities["reexplore_sum"] - 1.0)
-    collision = -3.0 * quantities["collided"].to(torch.float32)
-    before, now = quantities["pheromone_sum_before"], quantities["pheromone_sum"]
-    drop = before - now
-    # drop / before is inf or nan where before == 0; where() keeps 0 there.
-    relative = torch.where(before > 0, drop / before, 0.0)
-    pheromone = 0.1 * relative + 0.1 * drop
-    return explore + reexplore + collision + pheromone
 
 
 def seeds_for(seed, batch_size: int) -> torch.Tensor:
@@ -117,59 +57,138 @@ def seeds_for(seed, batch_size: int) -> torch.Tensor:
     return torch.tensor([hashing.to_int32(v) for v in values], dtype=torch.int32)
 
 
+class RewardSum:
+    """Each agent's reward: the sum of ``weight * term`` over a config's reward terms.
+
+    Terms that declare a :class:`~piloc.plugin_api.FusedTerm` are computed by
+    the simulator's step kernel (their packed :attr:`coefficients`); the
+    others run in torch after the step, each output checked, and are added
+    in config order.
+
+    Args:
+        terms: ``(label, plugin, weight, term)`` per configured term.
+        batch_size: ``B`` of the reward's shape [B, U].
+        n_agents: ``U`` of the reward's shape [B, U].
+    """
+
+    def __init__(self, terms: Sequence[tuple[str, str, float, RewardTerm]], batch_size: int, n_agents: int):
+        self.terms = list(terms)
+        self.shape = (batch_size, n_agents)
+        fused = [(label, weight, term.fused) for label, _, weight, term in self.terms if term.fused is not None]
+        self.coefficients = fused_reward.pack(fused)
+        self.torch_terms = [(label, plugin, weight, term) for label, plugin, weight, term in self.terms
+                            if term.fused is None]
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Tell every term that the masked environments (uint8 [B]) start an episode."""
+        for label, plugin, _, term in self.terms:
+            try:
+                term.reset(mask)
+            except Exception as error:  # noqa: BLE001 - re-raised naming the plugin
+                raise PluginError(f"reward term {label!r} from plugin {plugin!r} raised in reset(): {error}") from error
+
+    def contributions(self, sim: Simulator) -> dict[str, torch.Tensor]:
+        """Each term's weighted value for the step ``sim`` just took: label -> float32 [B, U].
+
+        For looking at a reward, not for the step loop: fused terms are
+        evaluated one by one with the numpy reference's formula
+        (:func:`piloc.sim.reference.fused_reward`), the one the kernel is
+        tested against; their sum is what :meth:`__call__` returns.
+        """
+        from piloc.sim.reference import fused_reward as reference_formula
+
+        quantities = sim.quantities()
+        arrays = {key: value.cpu().numpy() for key, value in quantities.items()}
+        out = {}
+        for label, plugin, weight, term in self.terms:
+            if term.fused is not None:
+                packed = fused_reward.pack([(label, weight, term.fused)])
+                out[label] = torch.from_numpy(reference_formula(arrays, packed)).to(sim.device)
+            else:
+                out[label] = weight * plugin_checks.reward(term(quantities), self.shape,
+                                                           f"reward term {label!r} from plugin {plugin!r}")
+        return out
+
+    def __call__(self, sim: Simulator) -> torch.Tensor:
+        """float32 [B, U]: the reward of the step ``sim`` just took (the kernel's part plus the torch terms)."""
+        total = sim.reward.clone() if sim.computes_reward else None
+        if self.torch_terms:
+            quantities = sim.quantities()
+            for label, plugin, weight, term in self.torch_terms:
+                owner = f"reward term {label!r} from plugin {plugin!r}"
+                try:
+                    value = term(quantities)
+                except Exception as error:  # noqa: BLE001 - re-raised naming the plugin
+                    raise PluginError(f"{owner} raised in __call__(): {error}") from error
+                value = weight * plugin_checks.reward(value, self.shape, owner)
+                total = value if total is None else total + value
+        if total is None:
+            return torch.zeros(self.shape, dtype=torch.float32, device=sim.device)
+        return total
+
+
 class PilocEnv:
     """``B`` PILOC environments behind a batched torch API.
 
+    The environment takes parts that are already built; the one way to
+    build them from an experiment config is :func:`piloc.build.make_env`
+    (also :meth:`from_config`), which the command line, the trainer, the
+    evaluator, the PettingZoo wrapper and the benchmarks all use.
+
     Args:
-        config: world settings (``WorldConfig``).
-        maps: bool-like [M, N, N] pool of maps, or a ``MapSet``.
-        batch_size: ``B``.
-        autoreset: reset finished environments inside ``step`` (see module doc).
-        comm: an object with ``links(positions int32 [B,U,2], step int32 [B]) ->
-            uint8 [B,U,U]`` and ``cost(links) -> (messages [B], bytes [B])``
-            (a :class:`~piloc.plugin_api.CommStrategy`); default :class:`RangeComm`.
-        reward_fn: ``quantities -> float32 [B, U]``; default: SPEC's reward.
+        sim: the :class:`~piloc.sim.simulator.Simulator` holding the ``B`` worlds.
+        comm: the :class:`~piloc.plugin_api.CommStrategy` (bound to ``sim``).
+        reward: the :class:`RewardSum` of the configured reward terms.
         planner: optional :class:`~piloc.plugin_api.FallbackPlanner` that may
             replace the policy's actions before each step.
         observers: objects with ``on_episode_end(EpisodeBatch)``, told after
             every step in which an episode ended.
-        backend: Taichi backend, "cpu", "cuda" or "vulkan".
-        threads: Taichi CPU threads (results do not depend on it).
+        autoreset: reset finished environments inside ``step`` (see module doc).
+        plugin_names: ``role -> "name (plugin)"`` for error messages, e.g.
+            ``{"comm strategy": "range (piloc-comm)"}``.
 
-    Built from an experiment config by :func:`piloc.build.make_env`, which
-    picks the comm strategy, reward terms and planner from plugins.
+    Abilities a part declares, never its identity, choose the fast paths:
+    a comm strategy whose ``range_links`` is set has its links built inside
+    the step kernel; one whose ``counts_links`` is true (its ``cost`` is the
+    base class's) has its messages counted there; reward terms with a
+    ``fused`` declaration are computed there (:mod:`piloc.sim.reward`).
     """
 
-    def __init__(self, config: WorldConfig | None = None, maps=None, batch_size: int = 1, *,
-                 autoreset: bool = True, comm=None, reward_fn: Callable | None = None, planner=None,
-                 observers: Sequence = (), backend: str = "cpu", threads: int | None = None):
-        self.config = (config or WorldConfig()).validate()
-        names = None
-        if maps is None:
-            from piloc.maps import load_dungeon
-
-            maps = load_dungeon("train", self.config.map_size)
-        if hasattr(maps, "grids"):
-            maps, names = maps.grids, maps.names
-        self.sim = Simulator(self.config, maps, batch_size, backend=backend, threads=threads, map_names=names)
-        self.batch_size, self.n_agents = self.sim.batch_size, self.config.n_agents
-        self.device = self.sim.device
+    def __init__(self, sim: Simulator, *, comm: CommStrategy, reward: RewardSum,
+                 planner: FallbackPlanner | None = None, observers: Sequence = (), autoreset: bool = True,
+                 plugin_names: dict[str, str] | None = None):
+        if not isinstance(sim, Simulator):
+            raise TypeError(f"PilocEnv takes a built Simulator, got {type(sim).__name__}; build environments "
+                            "from a config with piloc.build.make_env(config, batch_size)")
+        self.sim = sim
+        self.config = sim.config
+        self.batch_size, self.n_agents = sim.batch_size, self.config.n_agents
+        self.device = sim.device
         self.autoreset = autoreset
-        self.comm = comm or RangeComm(self.config.comm_range, self.config.map_size)
-        self.reward_fn = reward_fn or spec_reward
+        self.comm = comm
+        self.reward = reward
         self.planner = planner
         self.observers = list(observers)
+        self.plugin_names = dict(plugin_names or {})
+        sim.set_reward(reward.coefficients)
         B = self.batch_size
         self._all = torch.ones(B, dtype=torch.uint8, device=self.device)
         self.active = self._all.clone()
         self.episode_return = torch.zeros(B, self.n_agents, dtype=torch.float32, device=self.device)
         self.episode_messages = torch.zeros(B, dtype=torch.float32, device=self.device)
         self.episode_bytes = torch.zeros(B, dtype=torch.float32, device=self.device)
-        self.observation = {"grid": self.sim.grid, "pheromone": self.sim.window, "state": self.sim.state}
+        self.observation = {"grid": sim.grid, "pheromone": sim.window, "state": sim.state}
         if not self.config.pheromone_observation:
             # The ablation removes the mechanism from what agents see.
             del self.observation["pheromone"]
         self._needs_reset = True
+
+    @classmethod
+    def from_config(cls, config, batch_size: int, split: str = "train", **options) -> "PilocEnv":
+        """:func:`piloc.build.make_env` (the one builder): an experiment config's environment."""
+        from piloc.build import make_env
+
+        return make_env(config, batch_size, split, **options)
 
     # ------------------------------------------------------------------ API
     def reset(self, seed=0, map_ids=None) -> dict[str, torch.Tensor]:
@@ -224,11 +243,14 @@ class PilocEnv:
         sim = self.sim
         mask = self.active
         info = {}
+        shape = (self.batch_size, self.n_agents)
         if self.planner is not None:
-            actions = self._call_plugin("fallback planner", "override", self.planner.override, actions)
-            info["fallback"] = self.planner.active()
-        sim.spec_reward = self.reward_fn is spec_reward  # then the kernel computes it
-        in_range = getattr(self.comm, "range_links", None)
+            owner = self._owner("fallback planner", self.planner)
+            chosen = self._call_plugin("fallback planner", "override", self.planner.override, actions)
+            actions = plugin_checks.actions(chosen, shape, owner)
+            info["fallback"] = plugin_checks.active(
+                self._call_plugin("fallback planner", "active", self.planner.active), shape, owner)
+        in_range = self.comm.range_links
         if in_range is not None:
             # The strategy's links are exactly the range graph: one fused kernel.
             links = sim.step_in_range(actions, mask, float(in_range))
@@ -236,16 +258,15 @@ class PilocEnv:
             sim.move(actions, mask)
             links = self._links()
             sim.sense_and_observe(links, mask)
-        if type(self.comm).cost in _ONE_MESSAGE_PER_LINK:
+        if self.comm.counts_links:
             # The kernel counted the links it merged along.
             messages = sim.link_count.to(torch.float32)
             sent_bytes = messages * float(self.comm.message_bytes)
         else:
-            messages, sent_bytes = self._call_plugin("comm strategy", "cost", self.comm.cost, links)
-        if sim.spec_reward:
-            reward = sim.reward.clone()  # computed by the step kernel, as spec_reward would
-        else:
-            reward = self.reward_fn(sim.quantities())
+            messages, sent_bytes = plugin_checks.cost(
+                self._call_plugin("comm strategy", "cost", self.comm.cost, links), self.batch_size,
+                self._owner("comm strategy", self.comm))
+        reward = self.reward(sim)
         # With auto-reset every environment steps every time; otherwise the
         # ones whose episode ended stand still and count nothing.
         some_stopped = not self.autoreset
@@ -285,34 +306,66 @@ class PilocEnv:
                 self.active[ids] = 0
         return self.observation, reward, terminated, truncated, info
 
+    # ------------------------------------------------------------ exact resume
+    def state_dict(self) -> dict:
+        """Everything that changes as the environments step: the simulator's state, the episode
+        sums, which environments run, and the planner's state (when it has ``state_dict``)."""
+        state = {
+            "sim": self.sim.state_dict(),
+            "env": {name: getattr(self, name).clone() for name in ("active", "episode_return", "episode_messages",
+                                                                  "episode_bytes")},
+            "needs_reset": self._needs_reset,
+            "max_steps": self.config.max_steps,
+        }
+        if self.planner is not None and hasattr(self.planner, "state_dict"):
+            state["planner"] = self.planner.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` in place. Raises ValueError naming what does not fit."""
+        for key in ("sim", "env", "max_steps"):
+            if key not in state:
+                raise ValueError(f"environment state has no {key!r}: it was saved by an older piloc, so a run "
+                                 "cannot resume exactly; start a new run (its weights still load)")
+        self.sim.load_state_dict(state["sim"])
+        for name, value in state["env"].items():
+            target = getattr(self, name)
+            if tuple(target.shape) != tuple(value.shape):
+                raise ValueError(f"environment tensor {name!r} {tuple(value.shape)} does not fit this env "
+                                 f"({tuple(target.shape)}); was the world config changed?")
+            target.copy_(value)
+        if self.planner is not None and hasattr(self.planner, "load_state_dict"):
+            if "planner" not in state:
+                raise ValueError("environment state has no planner state, but this env has a planner")
+            self.planner.load_state_dict(state["planner"])
+        self._needs_reset = bool(state.get("needs_reset", False))
+        self.config.max_steps = int(state["max_steps"])
+
     # -------------------------------------------------------------- helpers
+    def _owner(self, role: str, part) -> str:
+        """How errors name a part: its role and ``name (plugin)`` when known."""
+        return f"{role} {self.plugin_names.get(role, type(part).__name__)!r}"
+
     def _call_plugin(self, role: str, method: str, function, *args):
         try:
             return function(*args)
         except Exception as error:  # noqa: BLE001 - re-raised naming the plugin
-            from piloc.plugin_api import PluginError
-
-            owner = getattr(self, "plugin_names", {}).get(role, type(function.__self__).__name__)
+            owner = self.plugin_names.get(role, type(getattr(function, "__self__", function)).__name__)
             raise PluginError(f"{role} {owner!r} raised in {method}(): {error}") from error
 
     def _links(self) -> torch.Tensor:
         links = self._call_plugin("comm strategy", "links", self.comm.links, self.sim.positions, self.sim.step_count)
-        expected = (self.batch_size, self.n_agents, self.n_agents)
-        if not isinstance(links, torch.Tensor) or tuple(links.shape) != expected or links.dtype != torch.uint8:
-            from piloc.plugin_api import PluginError
-
-            got = f"{links.dtype} {tuple(links.shape)}" if isinstance(links, torch.Tensor) else type(links).__name__
-            owner = getattr(self, "plugin_names", {}).get("comm strategy", type(self.comm).__name__)
-            raise PluginError(f"comm strategy {owner!r}: links() must return uint8 of shape {expected}, got {got}")
-        return links.contiguous()
+        return plugin_checks.links(links, (self.batch_size, self.n_agents, self.n_agents),
+                                   self._owner("comm strategy", self.comm))
 
     def _reset_masked(self, mask: torch.Tensor, override) -> None:
         self.sim.reset(mask, override)
-        in_range = getattr(self.comm, "range_links", None)
+        in_range = self.comm.range_links
         if in_range is not None:
             self.sim.sense_in_range(mask, float(in_range))  # the kernel builds the range links
         else:
             self.sim.sense_and_observe(self._links(), mask, stepping=False)
+        self.reward.reset(mask)
         if self.planner is not None:
             self._call_plugin("fallback planner", "reset", self.planner.reset, mask)
 

@@ -54,30 +54,43 @@ class PilocParallelEnv(ParallelEnv):
     """One PILOC environment as a PettingZoo parallel env.
 
     Args:
-        config: world settings (``WorldConfig``); default: SPEC defaults.
+        config: world settings (``WorldConfig``; default: the experiment's),
+            or an experiment config (a name such as ``"piloc-ph"``, a YAML
+            path, or a loaded ``DictConfig``).
         maps: bool-like [M, N, N] pool of free cells, or a ``MapSet``;
-            default: the shipped dungeon train split.
+            default: the experiment's training split.
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns
             uint8 [H, W, 3], see ``piloc.render.frame``).
         render_scale: pixels per cell of rendered frames.
-        env_options: passed to ``PilocEnv`` (``comm``, ``reward_fn``,
-            ``planner``, ``backend``, ...), except ``batch_size`` and
-            ``autoreset``, which this wrapper fixes at 1 and False.
+        experiment: the experiment config whose plugins (comm strategy, reward
+            terms, fallback planner) the environment uses, when ``config`` is
+            world settings; default ``"piloc"``.
+        build_options: passed to :func:`piloc.build.make_env` (``split``,
+            ``fallback``, ``backend``, ``threads``), except ``batch_size``
+            and ``autoreset``, which this wrapper fixes at 1 and False.
     """
 
     metadata = {"name": "piloc_v0", "render_modes": list(RENDER_MODES)}
 
-    def __init__(self, config: WorldConfig | None = None, maps=None, render_mode: str | None = None, *,
-                 render_scale: int = 8, **env_options):
+    def __init__(self, config=None, maps=None, render_mode: str | None = None, *, render_scale: int = 8,
+                 experiment="piloc", **build_options):
+        from piloc.build import make_env
+        from piloc.config import load_config
+
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None or 'rgb_array'")
         self.render_mode = render_mode
         self.render_scale = render_scale
-        fixed = sorted({"batch_size", "autoreset"} & env_options.keys())
+        fixed = sorted({"batch_size", "autoreset"} & build_options.keys())
         if fixed:
             raise ValueError(f"{', '.join(fixed)} cannot be set: PilocParallelEnv is one environment "
-                             "without auto-reset; use piloc.env.PilocEnv for batches")
-        self.piloc_env = PilocEnv(config, maps, batch_size=1, autoreset=False, **env_options)
+                             "without auto-reset; use piloc.build.make_env for batches")
+        world = config if isinstance(config, WorldConfig) else None
+        if world is None and config is not None:
+            experiment = config
+        experiment = load_config(experiment) if isinstance(experiment, str) else experiment
+        self.piloc_env: PilocEnv = make_env(experiment, 1, autoreset=False, maps=maps, world=world,
+                                            **build_options)
         self.config = config = self.piloc_env.config
         n, side = config.map_size, config.window
         self.possible_agents = [f"agent_{i}" for i in range(config.n_agents)]

@@ -64,7 +64,14 @@ import torch
 
 from piloc.plugin_api import FallbackPlanner
 from piloc.sim import kernels as K
-from piloc.sim.kernels import bytes1, ints1, ints2, ints3, ints4, shorts1  # the simulator's array types
+from piloc.sim.kernels import (  # the simulator's array types
+    bytes1,
+    ints1,
+    ints2,
+    ints3,
+    ints4,
+    shorts1,
+)
 
 # Tasks of the one kernel.
 TASK_HYBRID, TASK_FRONTIER, TASK_QUERY = 0, 1, 2
@@ -465,6 +472,20 @@ class GridSearch:
         plans.copy_(saved)
         return result
 
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Copies of the plans and the search scratch (the next search cleans the scratch by
+        walking the last one's queue, so exact resume needs both)."""
+        return {"plans": self.plans.clone(), "workspace": self.workspace.clone()}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore :meth:`state_dict` in place (the kernel keeps its bindings)."""
+        for name in ("plans", "workspace"):
+            target = getattr(self, name)
+            if name not in state or tuple(state[name].shape) != tuple(target.shape):
+                raise ValueError(f"planner state {name!r} is missing or does not fit this planner "
+                                 f"({tuple(target.shape)}); was the world config changed?")
+            target.copy_(state[name])
+
     def forget(self, mask: torch.Tensor) -> None:
         """Drop the goals of every agent in the masked environments (uint8 [B])."""
         restarted = torch.as_tensor(mask, device=self.plans.device) != 0
@@ -522,6 +543,13 @@ class HybridPlanner(FallbackPlanner):
     def reset(self, mask: torch.Tensor) -> None:
         """Forget the plans of the environments whose episode restarted (uint8 [B])."""
         self.search.forget(mask)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The planner's plans and search scratch, for exact resume."""
+        return self.search.state_dict()
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.search.load_state_dict(state)
 
     def override(self, actions: torch.Tensor) -> torch.Tensor:
         """The actions to execute now.
@@ -592,6 +620,12 @@ class FrontierPolicy:
     def reset(self, mask: torch.Tensor) -> None:
         """Forget the goals of the masked environments (uint8 [B])."""
         self.search.forget(mask)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.search.state_dict()
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.search.load_state_dict(state)
 
     def act(self) -> torch.Tensor:
         """int32 [B, U]: every agent's next action (0 for an agent with nowhere to go)."""

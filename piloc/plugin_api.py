@@ -18,6 +18,10 @@ from typing import Any
 import torch
 
 from piloc.sim.config import WorldConfig
+from piloc.sim.reward import FUSED_KINDS, FusedTerm
+
+__all__ = ["Registration", "BuildContext", "TrainContext", "EpisodeBatch", "CommStrategy", "RewardTerm",
+           "FusedTerm", "FUSED_KINDS", "FallbackPlanner", "PluginError"]
 
 
 @dataclass(frozen=True)
@@ -124,30 +128,59 @@ class CommStrategy:
         """
         raise NotImplementedError
 
+    @property
+    def counts_links(self) -> bool:
+        """True when :meth:`cost` is this class's own (one message per link, :attr:`message_bytes` each):
+        the engine then takes the count from its step kernel and does not call :meth:`cost`."""
+        return type(self).cost is CommStrategy.cost
+
     def cost(self, links: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Messages and bytes per environment for ``links``: float32 [B] each."""
+        """Messages and bytes per environment for ``links``: float32 [B] each, finite and >= 0."""
         eye = torch.eye(links.shape[1], dtype=torch.bool, device=links.device)
         messages = (links != 0).masked_fill(eye, False).sum(dim=(1, 2)).to(torch.float32)
         return messages, messages * float(self.message_bytes)
 
 
 class RewardTerm:
-    """One term of the reward. Subclasses implement :meth:`__call__`."""
+    """One term of the reward: computed in torch (:meth:`__call__`) or by the engine (:attr:`fused`).
+
+    A term that is one of the paper's kinds (:data:`FUSED_KINDS`) declares
+    it in :attr:`fused` and implements nothing else: the engine computes it
+    inside its step kernel, for built-in and third-party terms alike. Any
+    other term implements :meth:`__call__`.
+    """
+
+    #: A :class:`FusedTerm` when the engine computes this term itself; None: :meth:`__call__` does.
+    fused: FusedTerm | None = None
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Called when the masked environments (uint8 [B], nonzero = restarted) begin an episode,
+        after the reset's sensing and before its first step; a term that keeps per-episode
+        state clears it here. The default does nothing."""
 
     def __call__(self, quantities: dict[str, torch.Tensor]) -> torch.Tensor:
-        """The term's value for every agent, before its config weight.
+        """The term's value for every agent after a step, before its config weight.
 
         Args:
-            quantities: what the step measured, each [B, U]
-                (see :meth:`piloc.sim.simulator.Simulator.quantities`).
+            quantities: what the step measured (see
+                :meth:`piloc.sim.simulator.Simulator.quantities`): ``collided``,
+                ``newly_revealed``, ``found_by_agent`` int32 [B, U];
+                ``reexplore_sum``, ``pheromone_sum``, ``pheromone_sum_before``
+                float32 [B, U]; ``positions`` and ``positions_before`` int32
+                [B, U, 2], each agent's cell after and before this step's move.
         Returns:
-            float32 [B, U].
+            float32 [B, U], finite.
         """
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} declares no fused term and implements no __call__")
 
 
 class FallbackPlanner:
-    """May take over agents from the policy. Subclasses implement :meth:`override`."""
+    """May take over agents from the policy. Subclasses implement :meth:`override` and :meth:`active`.
+
+    The simulator's ``history`` int32 [B, U, H, 2] (``BuildContext.sim``)
+    holds each agent's last H cells, newest first; right after a reset all H
+    entries are the agent's start cell (it has not moved yet).
+    """
 
     def reset(self, mask: torch.Tensor) -> None:
         """Forget any plan in the environments whose episode restarted (uint8 [B])."""
@@ -158,7 +191,8 @@ class FallbackPlanner:
         Args:
             actions: int32 [B, U], what the policy chose.
         Returns:
-            int32 [B, U], the same where the policy stays in charge.
+            an integer tensor [B, U] (int32 preferred) of actions in 0..3, the
+            policy's where it stays in charge.
         """
         raise NotImplementedError
 

@@ -4,6 +4,12 @@ Every plugin, built-in or third-party, is found through the ``piloc``
 entry-point group; there is no second path for the built-ins. After loading,
 ``check_pending()`` turns a misspelled hook name into an error instead of a
 hook that silently never runs.
+
+A plugin that cannot be imported, implements a hook that does not exist, or
+raises in a registering hook is *broken*: it is left out, ``piloc plugins``
+lists it with its error, and every command that builds an environment or
+resolves a config refuses to run with one line naming it
+(:func:`require_healthy`), instead of a traceback from inside the plugin.
 """
 
 from __future__ import annotations
@@ -35,17 +41,69 @@ class Provided:
     plugin: str
 
 
+#: Plugins that failed to load: plugin name -> what went wrong (one line).
+_BROKEN_AT_LOAD: dict[str, str] = {}
+#: Plugins whose registering hook failed: (plugin name, kind) -> what went wrong.
+_BROKEN_IN_HOOK: dict[tuple[str, str], str] = {}
+#: Where each entry-point plugin came from: plugin name -> (distribution, version).
+_DISTRIBUTIONS: dict[str, tuple[str, str]] = {}
+
+
 @functools.lru_cache(maxsize=None)
 def plugin_manager() -> pluggy.PluginManager:
-    """The process-wide plugin manager, with every installed plugin loaded."""
+    """The process-wide plugin manager, with every installed plugin that loads registered."""
+    from importlib import metadata
+
+    _BROKEN_AT_LOAD.clear()
     manager = pluggy.PluginManager(ENTRY_POINT_GROUP)
     manager.add_hookspecs(hookspecs)
-    manager.load_setuptools_entrypoints(ENTRY_POINT_GROUP)
-    try:
-        manager.check_pending()
-    except pluggy.PluginValidationError as error:
-        raise PluginError(f"a piloc plugin implements a hook that does not exist: {error}") from error
+    for entry_point in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if manager.get_plugin(entry_point.name) is not None or manager.is_blocked(entry_point.name):
+            continue
+        try:
+            plugin = entry_point.load()
+            manager.register(plugin, name=entry_point.name)
+        except Exception as error:  # noqa: BLE001 - reported as a broken plugin
+            _BROKEN_AT_LOAD[entry_point.name] = f"cannot be loaded ({entry_point.value}): {type(error).__name__}: {error}"
+            continue
+        if entry_point.dist is not None:
+            _DISTRIBUTIONS[entry_point.name] = (entry_point.dist.metadata["Name"], entry_point.dist.version)
+    while True:
+        try:
+            manager.check_pending()
+            break
+        except pluggy.PluginValidationError as error:
+            name = manager.get_name(error.plugin) or str(error.plugin)
+            _BROKEN_AT_LOAD[name] = f"implements a hook that does not exist: {error}"
+            manager.unregister(error.plugin)
     return manager
+
+
+def distribution(plugin: str) -> tuple[str, str]:
+    """``(distribution, version)`` a plugin was installed from; ``("(not installed)", "")`` otherwise."""
+    plugin_manager()
+    return _DISTRIBUTIONS.get(plugin, ("(not installed)", ""))
+
+
+def broken_plugins() -> dict[str, str]:
+    """Plugins that failed to load or to register their mechanisms: name -> error."""
+    plugin_manager()
+    for kind in KINDS:
+        registry(kind)
+    broken = dict(_BROKEN_AT_LOAD)
+    for (plugin, _), error in _BROKEN_IN_HOOK.items():
+        broken.setdefault(plugin, error)
+    return broken
+
+
+def require_healthy() -> None:
+    """Raise one clear :class:`PluginError` when any installed plugin is broken."""
+    broken = broken_plugins()
+    if broken:
+        name, error = next(iter(broken.items()))
+        more = f" (and {len(broken) - 1} more broken)" if len(broken) > 1 else ""
+        raise PluginError(f"plugin {name!r} is broken: {error}{more}. Fix or uninstall it; "
+                          "`piloc plugins` lists every installed plugin and what is wrong with it")
 
 
 def call_each(hook_name: str, **kwargs) -> list[tuple[str, object]]:
@@ -71,13 +129,22 @@ def registry(kind: str) -> dict[str, Provided]:
         raise ValueError(f"unknown plugin kind {kind!r}; known kinds: {', '.join(KINDS)}")
     hook_name = KINDS[kind]
     found: dict[str, Provided] = {}
-    for plugin, registrations in call_each(hook_name):
-        for registration in registrations or []:
-            if not isinstance(registration, Registration):
-                raise PluginError(
-                    f"plugin {plugin!r} returned {type(registration).__name__} from {hook_name}; "
-                    "expected piloc.plugin_api.Registration objects"
-                )
+    manager = plugin_manager()
+    for key in [key for key in _BROKEN_IN_HOOK if key[1] == kind]:
+        del _BROKEN_IN_HOOK[key]
+    for implementation in getattr(manager.hook, hook_name).get_hookimpls():
+        plugin = implementation.plugin_name
+        try:
+            registrations = list(implementation.function() or [])
+        except Exception as error:  # noqa: BLE001 - reported as a broken plugin
+            _BROKEN_IN_HOOK[(plugin, kind)] = f"raised in {hook_name}: {type(error).__name__}: {error}"
+            continue
+        wrong = [r for r in registrations if not isinstance(r, Registration)]
+        if wrong:
+            _BROKEN_IN_HOOK[(plugin, kind)] = (f"returned {type(wrong[0]).__name__} from {hook_name}; expected "
+                                               "piloc.plugin_api.Registration objects")
+            continue
+        for registration in registrations:
             if registration.name in found:
                 raise PluginError(
                     f"{kind} {registration.name!r} is registered by both {found[registration.name].plugin!r} "
@@ -101,7 +168,7 @@ def lookup(kind: str, name: str) -> Provided:
 
 def build(kind: str, name: str, params, context):
     """Build the object of the named mechanism with validated parameters."""
-    from piloc.config import validate_params
+    from piloc.validation import validate_params
 
     provided = lookup(kind, name)
     values = validate_params(provided.registration.params, params, f"{kind}.params")
@@ -109,7 +176,7 @@ def build(kind: str, name: str, params, context):
         return provided.registration.build(values, context)
     except ValueError as error:
         # A builder rejecting a parameter value is a config error, not a plugin failure.
-        from piloc.config import ConfigError
+        from piloc.validation import ConfigError
 
         raise ConfigError(f"{kind} {name!r} (plugin {provided.plugin!r}): {error}") from error
     except Exception as error:  # noqa: BLE001 - re-raised with the plugin's name
@@ -120,25 +187,25 @@ def build(kind: str, name: str, params, context):
 
 
 def describe_plugins() -> list[dict]:
-    """One record per loaded plugin: name, distribution, version, hooks and what it registers."""
+    """One record per plugin, loaded or broken: name, distribution, version, hooks, what it registers
+    (name and description of each mechanism, by kind) and, for a broken one, its error."""
     manager = plugin_manager()
-    distributions = {id(plugin): dist for plugin, dist in manager.list_plugin_distinfo()}
     provided = {kind: registry(kind) for kind in KINDS}
+    broken = broken_plugins()
     records = []
-    for name, plugin in sorted(manager.list_name_plugin(), key=lambda item: item[0]):
-        dist = distributions.get(id(plugin))
-        hooks = sorted(caller.name for caller in manager.get_hookcallers(plugin) or [])
+    names = {name for name, _ in manager.list_name_plugin()} | set(broken)
+    for name in sorted(names):
+        plugin = manager.get_plugin(name)
+        hooks = sorted(caller.name for caller in manager.get_hookcallers(plugin) or []) if plugin is not None else []
         offers = {
-            kind: sorted(reg_name for reg_name, item in items.items() if item.plugin == name)
+            kind: [{"name": reg_name, "description": item.registration.description}
+                   for reg_name, item in sorted(items.items()) if item.plugin == name]
             for kind, items in provided.items()
         }
-        records.append(
-            {
-                "plugin": name,
-                "distribution": dist.project_name if dist else "(not installed)",
-                "version": dist.version if dist else "",
-                "hooks": hooks,
-                "provides": {kind: names for kind, names in offers.items() if names},
-            }
-        )
+        dist, version = distribution(name)
+        records.append({
+            "plugin": name, "distribution": dist, "version": version, "hooks": hooks,
+            "provides": {kind: entries for kind, entries in offers.items() if entries},
+            "broken": broken.get(name),
+        })
     return records

@@ -2,7 +2,8 @@
 
 Each returns the link mask for the engine's map merge (SPEC
 "Communication"); the engine counts one message per link and charges the
-strategy's ``message_bytes`` for it.
+strategy's ``message_bytes`` for it. The range graph they start from is
+the engine's (``Simulator.range_graph``), the one the step kernel uses.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from dataclasses import dataclass
 
 import torch
 
-from piloc.env import within_range
 from piloc.hookspecs import hookimpl
 from piloc.plugin_api import BuildContext, CommStrategy, Registration
 from piloc.sim import hashing
@@ -68,24 +68,30 @@ class NoComm(CommStrategy):
 
 
 class RangeComm(CommStrategy):
-    """Single hop: each agent merges the pre-exchange maps of the agents within range."""
+    """Single hop: each agent merges the pre-exchange maps of the agents within range.
 
-    def __init__(self, comm_range: float):
+    Declares ``range_links``: the engine builds these links inside its step
+    kernel and never calls :meth:`links` in the step loop.
+    """
+
+    def __init__(self, comm_range: float, sim):
         self.comm_range = comm_range
-        self.range_links = comm_range  # links() below is the range graph; the kernel builds it
+        self.range_links = comm_range
+        self.sim = sim
 
     def links(self, positions, step):
-        return within_range(positions, self.comm_range).view(torch.uint8)
+        return self.sim.range_graph(self.comm_range).clone()
 
 
 class ComponentComm(CommStrategy):
     """Every connected group of the range graph shares one merged map."""
 
-    def __init__(self, comm_range: float):
+    def __init__(self, comm_range: float, sim):
         self.comm_range = comm_range
+        self.sim = sim
 
     def links(self, positions, step):
-        return connected_components(within_range(positions, self.comm_range)).to(torch.uint8)
+        return connected_components(self.sim.range_graph(self.comm_range) != 0).to(torch.uint8)
 
 
 class GlobalComm(CommStrategy):
@@ -115,7 +121,7 @@ class LossyComm(CommStrategy):
 
     def links(self, positions, step):
         b, u = positions.shape[:2]
-        linked = within_range(positions, self.comm_range)
+        linked = self.sim.range_graph(self.comm_range) != 0
         env_seed = self.sim.env_info[:, 1].to(torch.int64) & hashing.MASK32
         episode = self.sim.env_info[:, 2].to(torch.int64)
         first = torch.minimum(torch.arange(u)[:, None], torch.arange(u)[None, :]).to(positions.device)
@@ -135,9 +141,9 @@ class LossyComm(CommStrategy):
 def piloc_comm_strategies():
     return [
         Registration("none", lambda p, c: NoComm(), NoParams, "no communication"),
-        Registration("range", lambda p, c: RangeComm(_range_of(p, c)), RangeParams,
+        Registration("range", lambda p, c: RangeComm(_range_of(p, c), c.sim), RangeParams,
                      "single hop between agents within comm_range (the paper's local communication)"),
-        Registration("component", lambda p, c: ComponentComm(_range_of(p, c)), RangeParams,
+        Registration("component", lambda p, c: ComponentComm(_range_of(p, c), c.sim), RangeParams,
                      "each connected group of the range graph merges into one map"),
         Registration("global", lambda p, c: GlobalComm(), NoParams, "all agents share maps every step"),
         Registration("lossy", lambda p, c: LossyComm(_range_of(p, c), p.drop_probability, p.seed, c.sim),

@@ -1,17 +1,17 @@
 """Built-in reward terms (SPEC "Rewards", paper eq. 6-9).
 
-Each term maps the step's per-agent quantities to float32 [B, U]; the
-environment multiplies it by its config weight and sums the terms.
+Each is one of the engine's fused kinds (``piloc.sim.reward``): the term
+declares its kind and parameters, and the simulator's step kernel computes
+it, multiplied by its config weight; the formulas live there and in the
+numpy reference, nowhere else.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
 from piloc.hookspecs import hookimpl
-from piloc.plugin_api import Registration, RewardTerm
+from piloc.plugin_api import FusedTerm, Registration, RewardTerm
 
 
 @dataclass
@@ -50,49 +50,38 @@ class TargetFoundParams:
 
 
 class Exploration(RewardTerm):
-    def __init__(self, params: ExplorationParams):
-        self.per_cell = params.per_cell
+    """r_e = per_cell * n_e, computed by the engine."""
 
-    def __call__(self, quantities):
-        return self.per_cell * quantities["newly_revealed"].to(torch.float32)
+    def __init__(self, params: ExplorationParams):
+        self.fused = FusedTerm("exploration", (params.per_cell,))
 
 
 class Reexploration(RewardTerm):
-    def __init__(self, params: ReexplorationParams):
-        self.params = params
+    """r_re = scale * sum (1 + v_m / mark_max) + offset, or found_value on finding a target; computed by the engine."""
 
-    def __call__(self, quantities):
-        p = self.params
-        searching = p.scale * quantities["reexplore_sum"] + p.offset
-        found = quantities["found_by_agent"] > 0
-        return torch.where(found, torch.full_like(searching, p.found_value), searching)
+    def __init__(self, params: ReexplorationParams):
+        self.fused = FusedTerm("reexploration", (params.scale, params.offset, params.found_value))
 
 
 class Collision(RewardTerm):
-    def __init__(self, params: CollisionParams):
-        self.penalty = params.penalty
+    """r_co = -penalty per blocked move, computed by the engine."""
 
-    def __call__(self, quantities):
-        return -self.penalty * quantities["collided"].to(torch.float32)
+    def __init__(self, params: CollisionParams):
+        self.fused = FusedTerm("collision", (params.penalty,))
 
 
 class Pheromone(RewardTerm):
-    def __init__(self, params: PheromoneParams):
-        self.params = params
+    """r_ph = alpha * (I' - I) / I' + beta * (I' - I), computed by the engine."""
 
-    def __call__(self, quantities):
-        before, now = quantities["pheromone_sum_before"], quantities["pheromone_sum"]
-        change = before - now
-        relative = torch.where(before > 0, change / torch.where(before > 0, before, 1.0), 0.0)
-        return self.params.alpha * relative + self.params.beta * change
+    def __init__(self, params: PheromoneParams):
+        self.fused = FusedTerm("pheromone", (params.alpha, params.beta))
 
 
 class TargetFound(RewardTerm):
-    def __init__(self, params: TargetFoundParams):
-        self.bonus = params.bonus
+    """bonus per target the agent found this step, computed by the engine."""
 
-    def __call__(self, quantities):
-        return self.bonus * quantities["found_by_agent"].to(torch.float32)
+    def __init__(self, params: TargetFoundParams):
+        self.fused = FusedTerm("target_found", (params.bonus,))
 
 
 @hookimpl

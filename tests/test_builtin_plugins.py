@@ -3,18 +3,42 @@
 import numpy as np
 import pytest
 import torch
+from piloc_plugins.comm import (
+    ComponentComm,
+    GlobalComm,
+    NoComm,
+    RangeComm,
+    connected_components,
+)
+from piloc_plugins.rewards import (
+    Collision,
+    CollisionParams,
+    Exploration,
+    ExplorationParams,
+    Pheromone,
+    PheromoneParams,
+    Reexploration,
+    ReexplorationParams,
+    TargetFound,
+    TargetFoundParams,
+)
 
 from piloc.build import make_env
 from piloc.config import load_config
-from piloc.env import spec_reward
-from piloc_plugins.comm import ComponentComm, GlobalComm, NoComm, RangeComm, connected_components
-from piloc_plugins.rewards import (Collision, CollisionParams, Exploration, ExplorationParams, Pheromone,
-                                   PheromoneParams, Reexploration, ReexplorationParams, TargetFound,
-                                   TargetFoundParams)
+from piloc.sim import reward as fused
+from piloc.sim.reference import fused_reward
 
 # Three agents in a row: 0-1 and 1-2 are 6 cells apart, 0-2 are 12.
 CHAIN = torch.tensor([[[10, 10], [10, 16], [10, 22]]], dtype=torch.int32)
 STEP = torch.zeros(1, dtype=torch.int32)
+
+
+def placed(positions: torch.Tensor):
+    """A simulator whose agents stand on ``positions`` int32 [1, U, 2] (the range graph reads them)."""
+    env = make_env(load_config("piloc", [f"world.n_agents={positions.shape[1]}"]), batch_size=1, split="eval")
+    env.reset(seed=0)
+    env.sim.agent_ints[..., 0:2] = positions
+    return env.sim
 
 
 def test_none_links_nobody():
@@ -22,18 +46,23 @@ def test_none_links_nobody():
 
 
 def test_range_links_only_agents_within_range_in_both_directions():
-    links = RangeComm(10.0).links(CHAIN, STEP)[0]
+    links = RangeComm(10.0, placed(CHAIN)).links(CHAIN, STEP)[0]
     assert links.tolist() == [[0, 1, 0], [1, 0, 1], [0, 1, 0]]
 
 
+def test_range_declares_the_range_graph_so_the_kernel_builds_it():
+    assert RangeComm(7.5, placed(CHAIN)).range_links == 7.5
+    assert ComponentComm(7.5, placed(CHAIN)).range_links is None
+
+
 def test_component_links_every_pair_of_a_connected_group():
-    links = ComponentComm(10.0).links(CHAIN, STEP)[0]
+    links = ComponentComm(10.0, placed(CHAIN)).links(CHAIN, STEP)[0]
     assert links.tolist() == [[0, 1, 1], [1, 0, 1], [1, 1, 0]]
 
 
 def test_component_keeps_separate_groups_apart():
     apart = torch.tensor([[[0, 0], [0, 5], [40, 40], [40, 45]]], dtype=torch.int32)
-    links = ComponentComm(10.0).links(apart, STEP)[0]
+    links = ComponentComm(10.0, placed(apart)).links(apart, STEP)[0]
     assert links.tolist() == [[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0]]
 
 
@@ -126,35 +155,70 @@ QUANTITIES = {
 }
 
 
+def engine_value(term) -> torch.Tensor:
+    """A fused term's value on QUANTITIES, with weight 1, by the engine's formula (the numpy reference's)."""
+    assert term.fused is not None, "built-in terms are computed by the engine"
+    return torch.from_numpy(fused_reward(QUANTITIES, fused.pack([("term", 1.0, term.fused)])))
+
+
 def test_exploration_pays_half_per_revealed_cell():
-    assert Exploration(ExplorationParams())(QUANTITIES).tolist() == [[1.5, 0.0]]
+    assert engine_value(Exploration(ExplorationParams())).tolist() == [[1.5, 0.0]]
 
 
 def test_reexploration_pays_the_view_sum_or_the_found_value():
-    value = Reexploration(ReexplorationParams())(QUANTITIES)
+    value = engine_value(Reexploration(ReexplorationParams()))
     assert torch.allclose(value, torch.tensor([[0.01 * 150 - 1, 0.1]]))
 
 
 def test_collision_costs_three():
-    assert Collision(CollisionParams())(QUANTITIES).tolist() == [[-3.0, 0.0]]
+    assert engine_value(Collision(CollisionParams())).tolist() == [[-3.0, 0.0]]
 
 
 def test_pheromone_rewards_less_pheromone_and_guards_a_zero_window():
-    value = Pheromone(PheromoneParams())(QUANTITIES)
+    value = engine_value(Pheromone(PheromoneParams()))
     assert torch.allclose(value, torch.tensor([[0.1 * (4 - 2) / 4 + 0.1 * (4 - 2), 0.0]]))
 
 
 def test_target_found_is_zero_by_default_and_pays_its_bonus():
-    assert TargetFound(TargetFoundParams())(QUANTITIES).tolist() == [[0.0, 0.0]]
-    assert TargetFound(TargetFoundParams(bonus=2.0))(QUANTITIES).tolist() == [[0.0, 4.0]]
+    assert engine_value(TargetFound(TargetFoundParams())).tolist() == [[0.0, 0.0]]
+    assert engine_value(TargetFound(TargetFoundParams(bonus=2.0))).tolist() == [[0.0, 4.0]]
 
 
-def test_the_paper_reward_config_equals_spec_reward():
+def test_the_paper_reward_config_is_computed_by_the_kernel_as_specs_reward():
     env = make_env(load_config("piloc"), batch_size=4, split="eval")
+    assert env.sim.computes_reward and not env.reward.torch_terms
     env.reset(seed=1)
     for _ in range(30):
-        _, reward, _, _, _ = env.step(torch.randint(0, 4, (4, 2)))
-        assert torch.allclose(reward, spec_reward(env.sim.quantities()), atol=1e-6)
+        _, reward, terminated, truncated, _ = env.step(torch.randint(0, 4, (4, 2)))
+        running = ~(terminated | truncated)
+        spec = fused_reward({k: v.numpy() for k, v in env.sim.quantities().items()}, fused.PAPER)
+        assert torch.allclose(reward[running], torch.from_numpy(spec)[running], atol=1e-6)
+
+
+def test_weights_scale_the_fused_terms():
+    plain = make_env(load_config("piloc"), batch_size=2, split="eval")
+    doubled = make_env(load_config("piloc", ["rewards.exploration.weight=2.0", "rewards.collision.weight=0.0"]),
+                       batch_size=2, split="eval")
+    plain.reset(seed=4)
+    doubled.reset(seed=4)
+    for _ in range(10):
+        actions = torch.randint(0, 4, (2, 2))
+        _, reward_plain, *_ = plain.step(actions)
+        _, reward_doubled, *_ = doubled.step(actions)
+        q = plain.sim.quantities()
+        expected = reward_plain + 0.5 * q["newly_revealed"].float() + 3.0 * q["collided"].float()
+        assert torch.allclose(reward_doubled, expected, atol=1e-5)
+
+
+def test_one_fused_kind_listed_twice_is_a_config_error():
+    from omegaconf import OmegaConf
+
+    from piloc.config import ConfigError
+
+    config = load_config("piloc")
+    config.rewards["again"] = OmegaConf.merge(config.rewards["exploration"], {"weight": 0.5})
+    with pytest.raises(ConfigError, match=r"'exploration' and 'again' are both 'exploration'"):
+        make_env(config, batch_size=1, split="eval")
 
 
 def test_the_pheromone_ablation_hides_the_window_and_the_field():

@@ -1,13 +1,19 @@
 """Every shipped config loads, builds and runs; bad configs fail naming the key."""
 
-from pathlib import Path
 
 import pytest
 import torch
 
 from piloc.build import make_env
 from piloc.cli import main
-from piloc.config import CONFIG_ROOT, ConfigError, GROUPS, experiment_names, group_choices, load_config
+from piloc.config import (
+    CONFIG_ROOT,
+    GROUPS,
+    ConfigError,
+    experiment_names,
+    group_choices,
+    load_config,
+)
 
 PAPER_VARIANTS = ["piloc", "piloc-ph", "piloc-com", "piloc-com-ph"]
 
@@ -81,9 +87,18 @@ def test_a_typo_in_a_yaml_file_names_the_file_and_the_key(tmp_path):
         load_config(str(path))
 
 
-def test_an_unknown_group_choice_lists_the_available_ones():
-    with pytest.raises(ConfigError, match=r"no rewards config named 'papr'; available: paper, paper-no-pheromone"):
+def test_an_unknown_group_choice_suggests_the_nearest_and_lists_the_available_ones():
+    with pytest.raises(ConfigError, match=r"no rewards config named 'papr'; did you mean 'paper'\? "
+                                          r"Available: paper, paper-no-pheromone"):
         load_config("piloc", ["rewards=papr"])
+
+
+def test_an_unknown_plugin_choice_names_the_installed_plugins_and_suggests_the_nearest():
+    with pytest.raises(ConfigError, match=r"comm=rnage: no installed comm plugin .*did you mean 'range'\?.*"
+                                          r"Installed comm plugins: component, .*range"):
+        load_config("piloc", ["comm=rnage"])
+    with pytest.raises(ConfigError, match=r"fallback=hybird: .*did you mean 'hybrid'"):
+        load_config("piloc", ["fallback=hybird"])
 
 
 def test_an_unknown_experiment_lists_the_shipped_ones():

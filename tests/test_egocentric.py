@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.env import PilocEnv
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.maps import generate_rooms
 from piloc.sim.config import WorldConfig
 from piloc.train import features as feat
@@ -20,7 +21,7 @@ SMALL = EgocentricModelConfig(local_radius=6, local_channels=(8, 8), local_strid
 def lived_in_observation(size=30, batch=6, steps=25, seed=3, pheromone=True):
     """A real observation some steps into an episode (maps partly known, trails, pheromone)."""
     world = WorldConfig(map_size=size, pheromone_observation=pheromone)
-    env = PilocEnv(world, generate_rooms(8, size=size, seed=seed), batch_size=batch)
+    env = make_env(load_config("piloc"), batch, world=world, maps=generate_rooms(8, size=size, seed=seed))
     observation = env.reset(seed=seed)
     generator = torch.Generator().manual_seed(seed)
     for _ in range(steps):
@@ -248,7 +249,7 @@ def test_the_shipped_policy_trained_on_60x60_maps_plays_other_map_sizes(size):
     policy = load_policy(POLICY_DIR / "piloc.pt")
     assert policy.model.cfg.model == "egocentric"
     world = WorldConfig(map_size=size, max_steps=60)
-    env = PilocEnv(world, generate_rooms(4, size=size, seed=size), batch_size=4, autoreset=False)
+    env = make_env(load_config("piloc"), 4, world=world, maps=generate_rooms(4, size=size, seed=size), autoreset=False)
     observation = env.reset(seed=5)
     found = np.zeros(4)
     for _ in range(world.max_steps):

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.env import PilocEnv
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.sim.config import WorldConfig
 
 
@@ -16,7 +17,7 @@ def room(size: int = 12) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def env():
-    environment = PilocEnv(WorldConfig(map_size=12, n_targets=3), room()[None], batch_size=2)
+    environment = make_env(load_config("piloc"), 2, world=WorldConfig(map_size=12, n_targets=3), maps=room()[None])
     environment.reset(seed=0)
     return environment
 
@@ -74,30 +75,30 @@ def test_even_pheromone_window_is_rejected():
 
 
 def test_non_integer_count_is_rejected():
-    with pytest.raises(ValueError, match="world.n_agents must be an integer"):
+    with pytest.raises(ValueError, match="world.n_agents=2.5 must be an integer"):
         WorldConfig(n_agents=2.5).validate()
 
 
 def test_map_of_the_wrong_size_names_the_map():
     with pytest.raises(ValueError, match=r"map #0 is 12x12 but world.map_size=60"):
-        PilocEnv(WorldConfig(), room()[None], batch_size=1)
+        make_env(load_config("piloc"), 1, world=WorldConfig(), maps=room()[None])
 
 
 def test_map_with_too_few_free_cells_names_the_map():
     tiny = np.zeros((12, 12), dtype=bool)
     tiny[5, 3:6] = True
     with pytest.raises(ValueError, match=r"map #1 has 3 free cells, fewer than n_agents \+ n_targets = 8"):
-        PilocEnv(WorldConfig(map_size=12), np.stack([room(), tiny]), batch_size=1)
+        make_env(load_config("piloc"), 1, world=WorldConfig(map_size=12), maps=np.stack([room(), tiny]))
 
 
 def test_map_without_free_cells_names_the_map():
     with pytest.raises(ValueError, match="map #0 has no free cell"):
-        PilocEnv(WorldConfig(map_size=12), np.zeros((1, 12, 12), bool), batch_size=1)
+        make_env(load_config("piloc"), 1, world=WorldConfig(map_size=12), maps=np.zeros((1, 12, 12), bool))
 
 
 def test_bad_batch_size_is_rejected():
     with pytest.raises(ValueError, match="batch_size=0 must be a positive integer"):
-        PilocEnv(WorldConfig(map_size=12), room()[None], batch_size=0)
+        make_env(load_config("piloc"), 0, world=WorldConfig(map_size=12), maps=room()[None])
 
 
 def test_map_ids_out_of_range_are_rejected(env):
@@ -106,6 +107,6 @@ def test_map_ids_out_of_range_are_rejected(env):
 
 
 def test_step_before_reset_is_an_error():
-    fresh = PilocEnv(WorldConfig(map_size=12, n_targets=3), room()[None], batch_size=2)
+    fresh = make_env(load_config("piloc"), 2, world=WorldConfig(map_size=12, n_targets=3), maps=room()[None])
     with pytest.raises(RuntimeError, match="reset"):
         fresh.step(torch.zeros((2, 2), dtype=torch.int64))

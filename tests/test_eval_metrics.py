@@ -6,8 +6,18 @@ import math
 import numpy as np
 import pytest
 
-from piloc.eval.metrics import (EpisodeRecords, Estimate, average_steps, compute_metrics, format_estimate,
-                                mean_estimate, step_variance, success_rate, wilson_interval, z_value)
+from piloc.eval.metrics import (
+    EpisodeRecords,
+    Estimate,
+    average_steps,
+    compute_metrics,
+    format_estimate,
+    mean_estimate,
+    step_variance,
+    success_rate,
+    wilson_interval,
+    z_value,
+)
 
 Z95 = 1.959963984540054
 

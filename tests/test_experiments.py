@@ -32,7 +32,7 @@ def check_pngs(folder, *names):
 
 def test_comparison_on_the_process_pool_writes_table_plots_and_runs(tmp_path):
     out = tmp_path / "comparison"
-    assert piloc("comparison", *TINY, "--seeds", "2", "--workers", "2", "--out", str(out)) == 0
+    assert piloc("comparison", *TINY, "--no-shipped", "--seeds", "2", "--workers", "2", "--out", str(out)) == 0
     text = (out / "results.md").read_text()
     assert "| Frontier |" in text and "| random |" in text
     assert "18.4%" in text and "225.14" in text, "the paper's Frontier row beside ours"
@@ -45,30 +45,37 @@ def test_comparison_on_the_process_pool_writes_table_plots_and_runs(tmp_path):
     assert (out / "runs" / "frontier-s1" / "episodes.csv").is_file()
 
 
-class Rightward:
-    def act(self, observation, deterministic):
-        return torch.full(observation["grid"].shape[:2], 2, dtype=torch.int64)
+def test_comparison_runs_learned_methods_with_and_without_the_hybrid_and_pools_training_seeds(tmp_path):
+    from piloc.experiments.common import POLICY_DIR
 
-
-@pytest.fixture
-def fake_loader(monkeypatch):
-    module = types.ModuleType("piloc.train.policy")
-    module.load_policy = lambda path: Rightward()
-    monkeypatch.setitem(sys.modules, "piloc.train.policy", module)
-
-
-def test_comparison_runs_learned_methods_with_and_without_the_hybrid(tmp_path, fake_loader):
-    checkpoint = tmp_path / "piloc.pt"
-    checkpoint.write_bytes(b"")
+    shipped_policy = str(POLICY_DIR / "piloc.pt")
     methods = tmp_path / "methods.yaml"
-    methods.write_text("methods:\n  - name: IPPO\n    checkpoint: piloc.pt\n")
+    methods.write_text(f"methods:\n  - name: IPPO\n    checkpoint: {shipped_policy}\n")
     out = tmp_path / "comparison"
-    assert piloc("comparison", *TINY, "--backend", "serial", "--checkpoint", f"PILOC={checkpoint}",
+    # The same file twice under one name stands for two training seeds of one method.
+    assert piloc("comparison", *TINY, "--no-shipped", "--backend", "serial", "--greedy",
+                 "--checkpoint", f"PILOC={shipped_policy}", "--checkpoint", f"PILOC={shipped_policy}",
                  "--methods", str(methods), "--out", str(out)) == 0
     text = (out / "results.md").read_text()
-    for row in ("| PILOC |", "| PILOC + hybrid |", "| IPPO |", "| IPPO + hybrid |", "| Frontier |"):
+    for row in ("| PILOC |", "| PILOC + hybrid |", "| PILOC, greedy |", "| PILOC + hybrid, greedy |", "| IPPO |",
+                "| IPPO + hybrid |", "| Frontier |"):
         assert row in text
     assert "95.6%" in text and "87.2%" in text
+    assert "## Each training seed" in text
+    data = json.loads((out / "results.json").read_text())
+    pooled = next(row for row in data["rows"] if row["labels"] == {"method": "PILOC"})
+    assert pooled["episodes"] == 6 and len(pooled["training_seeds"]) == 2
+    # Identical files: both "seeds" played the same episodes.
+    first, second = (seed["metrics"]["SR"]["value"] for seed in pooled["training_seeds"])
+    assert first == second
+
+
+def test_the_comparison_lists_the_shipped_methods_by_default(tmp_path):
+    from piloc.experiments.comparison import shipped_methods
+
+    methods = {method.name: method for method in shipped_methods()}
+    assert "PILOC" in methods and methods["PILOC"].checkpoints[0].endswith("piloc.pt")
+    assert methods["PILOC"].fallbacks == ("none", "hybrid")
 
 
 def test_comparison_rejects_a_missing_checkpoint(tmp_path):

@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.env import PilocEnv
-from piloc.planning import SINCE, FrontierPolicy, GridSearch, HybridPlanner, saturation_age
+from piloc.build import make_env
+from piloc.config import load_config
+from piloc.planning import (
+    SINCE,
+    FrontierPolicy,
+    GridSearch,
+    HybridPlanner,
+    saturation_age,
+)
 from piloc.sim.config import WorldConfig
 
 # One small world for every hand-made case, so its kernels compile once.
@@ -70,7 +77,7 @@ def place(sim, b: int, i: int, row: int, col: int) -> None:
 
 @pytest.fixture(scope="module")
 def room_env():
-    env = PilocEnv(SMALL, open_room()[None], batch_size=4, autoreset=False)
+    env = make_env(load_config("piloc"), 4, world=SMALL, maps=open_room()[None], autoreset=False)
     env.reset(seed=3)
     return env
 
@@ -170,7 +177,7 @@ def test_path_actions_lead_to_the_goal_in_exactly_the_bfs_distance(room_env):
 
 
 def test_the_hybrid_takes_over_only_after_more_than_3_repeats_and_hands_back_when_the_goal_is_reached_or_seen():
-    env = PilocEnv(SMALL, open_room()[None], batch_size=4, autoreset=False)
+    env = make_env(load_config("piloc"), 4, world=SMALL, maps=open_room()[None], autoreset=False)
     env.reset(seed=5)
     sim = env.sim
     planner = HybridPlanner(sim, window=10, max_repeats=3)
@@ -286,7 +293,7 @@ def test_reset_forgets_the_plans_of_restarted_environments(room_env):
 
 
 def test_frontier_finds_every_target_on_a_small_map_of_rooms():
-    env = PilocEnv(SMALL, rooms()[None], batch_size=4, autoreset=False)
+    env = make_env(load_config("piloc"), 4, world=SMALL, maps=rooms()[None], autoreset=False)
     env.reset(seed=11)
     policy = FrontierPolicy(env.sim)
     finished = torch.zeros(4, dtype=torch.bool)
@@ -302,7 +309,7 @@ def test_frontier_finds_more_targets_than_a_uniform_random_policy_on_dungeon_map
     from piloc.maps import load_dungeon
 
     maps = load_dungeon("test").subset(range(20))
-    env = PilocEnv(WorldConfig(n_agents=2, n_targets=6), maps, batch_size=16, autoreset=False)
+    env = make_env(load_config("piloc"), 16, world=WorldConfig(n_agents=2, n_targets=6), maps=maps, autoreset=False)
     generator = torch.Generator().manual_seed(0)
 
     def targets_found(act) -> float:

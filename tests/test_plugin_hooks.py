@@ -214,8 +214,15 @@ def test_a_plugin_that_raises_in_a_hook_is_named():
             raise RuntimeError("boom")
 
     with TemporaryPlugin(Broken(), "broken-plugin"):
-        with pytest.raises(PluginError, match="plugin 'broken-plugin' raised in piloc_reward_terms: boom"):
-            plugin_manager.registry("reward")
+        # The broken plugin is left out of the registry, listed as broken, and every command
+        # that builds an environment refuses to run with one line naming it.
+        assert "exploration" in plugin_manager.registry("reward")
+        assert plugin_manager.broken_plugins()["broken-plugin"] == "raised in piloc_reward_terms: RuntimeError: boom"
+        record = next(r for r in plugin_manager.describe_plugins() if r["plugin"] == "broken-plugin")
+        assert record["broken"].endswith("boom")
+        with pytest.raises(PluginError, match=r"plugin 'broken-plugin' is broken: raised in piloc_reward_terms: "
+                                              r"RuntimeError: boom.*piloc plugins"):
+            make_env(load_config("piloc"), batch_size=1, split="eval")
 
 
 def test_a_plugin_that_raises_in_the_step_loop_is_named():
@@ -247,7 +254,8 @@ def test_a_reward_of_the_wrong_shape_fails_on_the_first_step_naming_the_plugin(t
         config = config_with_rewards(tmp_path, "  bad:\n    name: broadcasting\n")
         env = make_env(config, batch_size=2, split="eval")
         env.reset(seed=0)
-        with pytest.raises(PluginError, match=r"'bad' from plugin 'shape-plugin' must return float32 of shape \(2, 2\), got torch.float32 \(2,\)"):
+        with pytest.raises(PluginError, match=r"reward term 'bad' from plugin 'shape-plugin': __call__\(\) must return float32 of shape \(2, 2\), finite, "
+                                              r"got torch.float32 \(2,\)"):
             env.step(torch.zeros((2, 2), dtype=torch.int64))
 
 

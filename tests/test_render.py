@@ -5,7 +5,8 @@ import pytest
 from PIL import Image
 
 from piloc import render
-from piloc.env import PilocEnv
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig
 
@@ -16,7 +17,7 @@ CONFIG = WorldConfig(comm_range=0.0)
 
 @pytest.fixture(scope="module")
 def env():
-    env = PilocEnv(CONFIG, load_dungeon("test").grids[:16], batch_size=2, autoreset=False)
+    env = make_env(load_config("piloc"), 2, world=CONFIG, maps=load_dungeon("test").grids[:16], autoreset=False)
     env.reset(seed=5)
     rng = np.random.default_rng(0)
     for _ in range(12):

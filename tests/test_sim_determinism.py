@@ -1,6 +1,5 @@
 """Same seed, same trajectory: across runs, Taichi thread counts and batch positions."""
 
-import hashlib
 import os
 import subprocess
 import sys
@@ -8,16 +7,19 @@ import sys
 import numpy as np
 import torch
 
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.env import PilocEnv
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig
 
 TRAJECTORY_SCRIPT = """
 import hashlib, sys, numpy as np, torch
-from piloc.env import PilocEnv
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig
-env = PilocEnv(WorldConfig(max_steps=40), load_dungeon("test").subset(range(50)), batch_size=16,
+env = make_env(load_config("piloc"), 16, world=WorldConfig(max_steps=40), maps=load_dungeon("test").subset(range(50)),
                threads=int(sys.argv[1]))
 obs = env.reset(seed=3)
 rng = np.random.default_rng(0)
@@ -58,7 +60,7 @@ def test_an_environment_does_not_depend_on_its_batch_position():
     config = WorldConfig(max_steps=30)
     rng = np.random.default_rng(5)
     own_actions = rng.integers(0, 4, (100, 2))
-    alone = rollout(PilocEnv(config, maps, batch_size=1), [12345],
+    alone = rollout(make_env(load_config("piloc"), 1, world=config, maps=maps), [12345],
                     lambda t: torch.from_numpy(own_actions[t][None]), 100, 0)
     others = rng.integers(0, 4, (100, 4, 2))
 
@@ -67,13 +69,13 @@ def test_an_environment_does_not_depend_on_its_batch_position():
         actions[2] = own_actions[t]
         return torch.from_numpy(actions)
 
-    batched = rollout(PilocEnv(config, maps, batch_size=4), [7, 8, 12345, 9], batched_actions, 100, 2)
+    batched = rollout(make_env(load_config("piloc"), 4, world=config, maps=maps), [7, 8, 12345, 9], batched_actions, 100, 2)
     assert alone == batched
 
 
 def test_same_seed_gives_the_same_trajectory_and_another_seed_does_not():
     maps = load_dungeon("test").subset(range(30))
-    env = PilocEnv(WorldConfig(max_steps=30), maps, batch_size=3)
+    env = make_env(load_config("piloc"), 3, world=WorldConfig(max_steps=30), maps=maps)
     actions = torch.from_numpy(np.random.default_rng(1).integers(0, 4, (80, 3, 2)))
     first = rollout(env, 11, lambda t: actions[t], 80, 1)
     again = rollout(env, 11, lambda t: actions[t], 80, 1)
@@ -84,7 +86,7 @@ def test_same_seed_gives_the_same_trajectory_and_another_seed_does_not():
 
 def test_episodes_after_autoreset_draw_new_maps_and_placements():
     maps = load_dungeon("test").subset(range(200))
-    env = PilocEnv(WorldConfig(max_steps=5), maps, batch_size=1)
+    env = make_env(load_config("piloc"), 1, world=WorldConfig(max_steps=5), maps=maps)
     env.reset(seed=0)
     seen_maps = {int(env.sim.env_info[0, 0])}
     for _ in range(10 * 5):

@@ -6,20 +6,22 @@ import numpy as np
 import pytest
 import torch
 
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.env import PilocEnv
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig
 from piloc.sim.launch import PLAIN_LAUNCH_VARIABLE
 
 
-def make_env(monkeypatch, plain: bool) -> PilocEnv:
+def launch_env(monkeypatch, plain: bool) -> PilocEnv:
     monkeypatch.setenv(PLAIN_LAUNCH_VARIABLE, "1" if plain else "0")
     config = WorldConfig(n_agents=3, n_targets=4, max_steps=25)
-    return PilocEnv(config, load_dungeon("test").subset(range(20)), batch_size=4)
+    return make_env(load_config("piloc"), 4, world=config, maps=load_dungeon("test").subset(range(20)))
 
 
 def test_bound_and_plain_launches_give_the_same_worlds(monkeypatch):
-    bound, plain = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=True)
+    bound, plain = launch_env(monkeypatch, plain=False), launch_env(monkeypatch, plain=True)
     assert bound.sim._step.is_bound and bound.sim._reset.is_bound
     assert not plain.sim._step.is_bound and not plain.sim._reset.is_bound
     bound.reset(seed=11)
@@ -30,13 +32,13 @@ def test_bound_and_plain_launches_give_the_same_worlds(monkeypatch):
         _, reward_bound, *_ = bound.step(actions)
         _, reward_plain, *_ = plain.step(actions)
         assert torch.equal(reward_bound, reward_plain)
-    for name, value in vars(bound.sim).items():
-        if isinstance(value, torch.Tensor):
-            assert torch.equal(value, getattr(plain.sim, name)), f"simulator tensor {name} differs"
+    plain_state = plain.sim.state_dict()
+    for name, value in bound.sim.state_dict().items():
+        assert torch.equal(value, plain_state[name]), f"simulator tensor {name} differs"
 
 
 def test_a_varying_argument_of_another_shape_is_refused(monkeypatch):
-    env = make_env(monkeypatch, plain=False)
+    env = launch_env(monkeypatch, plain=False)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"argument 0 of step must be .*\(4, 3\)"):
         env.sim.move(torch.zeros(4, 2, dtype=torch.int32), env.active)
@@ -54,7 +56,7 @@ def in_lockstep(first: PilocEnv, second: PilocEnv, seed: int, steps: int):
 
 def test_fused_range_step_matches_move_links_sense(monkeypatch):
     """A comm strategy with ``range_links`` takes the one-kernel step; results are the same."""
-    fused, split = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=False)
+    fused, split = launch_env(monkeypatch, plain=False), launch_env(monkeypatch, plain=False)
     split.comm.range_links = None  # the same strategy, through move, links() and sense
     assert fused.comm.range_links == fused.config.comm_range
     linked_steps = 0
@@ -63,33 +65,41 @@ def test_fused_range_step_matches_move_links_sense(monkeypatch):
         assert torch.equal(info_fused["messages"], info_split["messages"])
         linked_steps += int(info_fused["messages"].sum() > 0)
     assert linked_steps > 5, "agents should have been in range on several steps"
-    for name, value in vars(fused.sim).items():
-        if isinstance(value, torch.Tensor) and name != "links":
-            assert torch.equal(value, getattr(split.sim, name)), f"simulator tensor {name} differs"
+    split_state = split.sim.state_dict()
+    for name, value in fused.sim.state_dict().items():
+        if name != "links":  # the link buffer: the fused step writes it, the split one passes its own
+            assert torch.equal(value, split_state[name]), f"simulator tensor {name} differs"
 
 
-def test_the_kernel_tally_matches_the_torch_path(monkeypatch):
-    """Reward, messages, found targets and episode ends counted by the step kernel
-    equal what spec_reward, CommStrategy.cost and the targets give in torch."""
-    from piloc.env import RangeComm, spec_reward
+def test_the_kernel_tally_matches_the_reference_formula_and_the_torch_cost(monkeypatch):
+    """Reward, messages, found targets and episode ends counted by the step kernel equal
+    the reference's reward formula on the step's quantities, CommStrategy.cost and the targets."""
     from piloc.plugin_api import CommStrategy
+    from piloc.sim.reference import fused_reward
 
-    class CountedInTorch(RangeComm):
+    fast, slow = launch_env(monkeypatch, plain=False), launch_env(monkeypatch, plain=False)
+
+    class CountedInTorch(type(slow.comm)):
         def cost(self, links):  # overridden, so the env calls it instead of reading the kernel's count
             return CommStrategy.cost(self, links)
 
-    fast, slow = make_env(monkeypatch, plain=False), make_env(monkeypatch, plain=False)
-    slow.reward_fn = lambda quantities: spec_reward(quantities)  # not the default: computed in torch
-    slow.comm = CountedInTorch(slow.config.comm_range, slow.config.map_size)
+    counted = CountedInTorch(slow.comm.comm_range, slow.sim)
+    counted.message_bytes = slow.comm.message_bytes
+    slow.comm = counted
+    assert fast.comm.counts_links and not slow.comm.counts_links
+    coefficients = fast.sim.reward_coefficients.numpy()
     ends = 0
     for fast_out, slow_out in in_lockstep(fast, slow, 8, 70):
         _, reward_fast, terminated_fast, truncated_fast, info_fast = fast_out
         _, reward_slow, terminated_slow, truncated_slow, info_slow = slow_out
-        assert fast.sim.spec_reward and not slow.sim.spec_reward
+        expected = fused_reward({key: value.numpy() for key, value in fast.sim.quantities().items()}, coefficients)
+        # The env has auto-reset ended episodes; their rewards were computed before that.
+        running = ~(terminated_fast | truncated_fast)
+        np.testing.assert_array_equal(reward_fast.numpy()[running.numpy()], expected[running.numpy()])
         assert torch.equal(reward_fast, reward_slow)
         assert torch.equal(terminated_fast, terminated_slow) and torch.equal(truncated_fast, truncated_slow)
         targets = fast.sim.targets[..., 2]
-        assert torch.equal(fast.sim.targets_found, (targets == 1).sum(dim=1, dtype=torch.int32))
+        assert torch.equal(fast.sim.targets_found[running], (targets == 1).sum(dim=1, dtype=torch.int32)[running])
         for key in ("messages", "bytes", "targets_found"):
             assert torch.equal(info_fast[key], info_slow[key]), key
         assert torch.equal(fast.episode_return, slow.episode_return)
@@ -98,7 +108,7 @@ def test_the_kernel_tally_matches_the_torch_path(monkeypatch):
 
 
 def test_the_simulator_times_its_kernel_launches():
-    env = PilocEnv(WorldConfig(), load_dungeon("train"), batch_size=4)
+    env = make_env(load_config("piloc"), 4, world=WorldConfig(), maps=load_dungeon("train"))
     env.reset(seed=0)
     before = env.sim.kernel_seconds
     start = time.perf_counter()
@@ -106,3 +116,35 @@ def test_the_simulator_times_its_kernel_launches():
     elapsed = time.perf_counter() - start
     spent = env.sim.kernel_seconds - before
     assert 0 < spent < elapsed, "the step's kernels take part of env.step, never more"
+
+
+def test_bound_launches_check_themselves_and_bind_only_for_the_pinned_taichi(monkeypatch):
+    from piloc.sim import launch
+
+    assert launch.bound_path_works(), "the probe kernel writes the same both ways on this Taichi"
+    launch.bound_path_works.cache_clear()
+    monkeypatch.setattr(launch, "_taichi_version", lambda: (1, 7, 5))
+    try:
+        assert not launch.bound_path_works()
+        env = launch_env(monkeypatch, plain=False)
+        assert not env.sim._step.is_bound, "another Taichi version takes the public path"
+    finally:
+        launch.bound_path_works.cache_clear()
+
+
+def test_a_failing_bound_launch_falls_back_to_the_public_path(monkeypatch):
+    env = launch_env(monkeypatch, plain=False)
+    reference = launch_env(monkeypatch, plain=True)
+    assert env.sim._step.is_bound
+
+    def broken(values):
+        raise RuntimeError("internals changed")
+
+    monkeypatch.setattr(env.sim._step, "_launch_bound", broken)
+    actions = torch.ones((4, 3), dtype=torch.int64)
+    with pytest.warns(RuntimeWarning, match="bound launch of step failed"):
+        env.reset(seed=2)  # the reset's sensing is the first launch of the step kernel
+    reference.reset(seed=2)
+    _, reward, *_ = env.step(actions)
+    _, expected, *_ = reference.step(actions)
+    assert not env.sim._step.is_bound and torch.equal(reward, expected)

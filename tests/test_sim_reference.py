@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 import torch
 
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.env import PilocEnv, seeds_for
 from piloc.maps import load_dungeon
 from piloc.maps.procedural import generate_rooms
@@ -83,7 +85,7 @@ def roll_both(config: WorldConfig, grids: np.ndarray, batch: int, seed: int, ste
     ``on_step(env)``, if given, runs after each step's checks.
     Returns the number of episodes that ended and the longest episode step reached.
     """
-    env = PilocEnv(config, grids, batch_size=batch)
+    env = make_env(load_config("piloc"), batch, world=config, maps=grids)
     ref = ReferenceWorld(config, grids)
     obs = env.reset(seed=seed)
     ref_obs = ref.reset([s & 0xFFFFFFFF for s in seeds_for(seed, batch).tolist()])
@@ -131,7 +133,7 @@ def test_kernels_match_reference_when_every_agent_always_hears_every_other():
 def test_reference_explicit_map_ids_match():
     maps = load_dungeon("test").subset(range(10))
     config = WorldConfig()
-    env = PilocEnv(config, maps, batch_size=2)
+    env = make_env(load_config("piloc"), 2, world=config, maps=maps)
     ref = ReferenceWorld(config, maps.grids)
     obs = env.reset(seed=7, map_ids=[3, 9])
     ref_obs = ref.reset([s & 0xFFFFFFFF for s in seeds_for(7, 2).tolist()], map_ids=[3, 9])

@@ -7,10 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.env import PilocEnv
+from piloc.build import make_env
+from piloc.config import load_config
 from piloc.sim.config import WorldConfig
 from piloc.train import mappo
-from piloc.train.config import EgocentricModelConfig, NetworkConfig, PaperModelConfig, TrainConfig
+from piloc.train.config import (
+    EgocentricModelConfig,
+    NetworkConfig,
+    PaperModelConfig,
+    TrainConfig,
+)
 from piloc.train.mappo import Curriculum, TrainingDiverged, compute_gae, train
 from piloc.train.network import ActorCritic
 from piloc.train.policy import load_model, load_policy
@@ -48,7 +54,7 @@ def paper_network(critic_input="state", **widths) -> NetworkConfig:
 
 
 def tiny_env(world, batch_size):
-    return PilocEnv(world, MAPS, batch_size=batch_size)
+    return make_env(load_config("piloc"), batch_size, world=world, maps=MAPS)
 
 
 def tiny_config(**changes) -> TrainConfig:
@@ -244,7 +250,7 @@ def test_config_overrides_are_checked():
 
 
 def _mean_return(policy, batch=64, seed=12345):
-    env = PilocEnv(WORLD, MAPS, batch_size=batch, autoreset=False)
+    env = make_env(load_config("piloc"), batch, world=WORLD, maps=MAPS, autoreset=False)
     observation = env.reset(seed=seed)
     total = torch.zeros(batch)
     generator = torch.Generator().manual_seed(0)
@@ -378,25 +384,49 @@ def test_the_training_curve_is_drawn_from_metrics_csv(tmp_path):
 
 
 def test_env_state_round_trips_and_a_checkpoint_missing_a_tensor_is_refused():
-    env = PilocEnv(WORLD, MAPS, batch_size=2)
+    env = make_env(load_config("piloc"), 2, world=WORLD, maps=MAPS)
     env.reset(seed=3)
     for _ in range(5):
         env.step(torch.zeros(2, WORLD.n_agents, dtype=torch.int32))
     saved = mappo.env_state_dict(env)
     assert "pheromone_cells" in saved["sim"] and "last_seen" in saved["sim"]
-    other = PilocEnv(WORLD, MAPS, batch_size=2)
+    other = make_env(load_config("piloc"), 2, world=WORLD, maps=MAPS)
     other.reset(seed=9)
     mappo.load_env_state_dict(other, saved)
     for name, value in saved["sim"].items():
-        assert torch.equal(getattr(other.sim, name), value), name
+        got = other.sim.reward_coefficients if name == "reward_coefficients" else getattr(other.sim, name)
+        assert torch.equal(got, value), name
     # A checkpoint from before a state tensor existed cannot resume exactly: say so.
     del saved["sim"]["pheromone_cells"]
-    with pytest.raises(ValueError, match=r"no environment tensor 'pheromone_cells'.*older piloc"):
+    with pytest.raises(ValueError, match=r"simulator state has no 'pheromone_cells'.*older piloc"):
         mappo.load_env_state_dict(other, saved)
 
 
+def test_a_planners_state_round_trips_with_the_env():
+    config = load_config("piloc", ["fallback=hybrid"])
+    env = make_env(config, 2, world=WORLD, maps=MAPS)
+    env.reset(seed=3)
+    for t in range(12):
+        env.step(torch.full((2, WORLD.n_agents), t % 2 * 2, dtype=torch.int32))  # pace: the planner takes over
+    saved = env.state_dict()
+    assert set(saved["planner"]) == {"plans", "workspace"}
+    other = make_env(config, 2, world=WORLD, maps=MAPS)
+    other.reset(seed=9)
+    other.load_state_dict(saved)
+    actions = torch.zeros((2, WORLD.n_agents), dtype=torch.int32)
+    for _ in range(8):
+        first, second = env.step(actions), other.step(actions)
+        assert torch.equal(first[1], second[1]) and torch.equal(first[4]["fallback"], second[4]["fallback"])
+
+
+def test_simulator_state_cannot_be_rebound():
+    env = make_env(load_config("piloc"), 1, world=WORLD, maps=MAPS)
+    with pytest.raises(AttributeError, match="bound to the step kernels by address"):
+        env.sim.known = torch.zeros_like(env.sim.known)
+
+
 def validating_env(world, batch_size):
-    return PilocEnv(world, MAPS, batch_size=batch_size, autoreset=False)
+    return make_env(load_config("piloc"), batch_size, world=world, maps=MAPS, autoreset=False)
 
 
 def test_validation_changes_nothing_in_training_and_keeps_the_best_policy(tmp_path):
@@ -420,8 +450,8 @@ def test_validation_changes_nothing_in_training_and_keeps_the_best_policy(tmp_pa
 
 
 def test_the_same_validation_twice_gives_the_same_result():
-    from piloc.train.validation import ModelPolicy, Validator
     from piloc.train.models import build_model
+    from piloc.train.validation import ModelPolicy, Validator
 
     env = validating_env(WORLD, 5)
     model = build_model(TINY_NET, env.reset(seed=0), WORLD.pheromone_max)

@@ -11,8 +11,8 @@ n_targets: 6
 max_steps: 250
 # Map split evaluated on.
 split: test
-# Hybrid decision mechanism at test time: none or hybrid.
-fallback: none
+# Hybrid decision mechanism at test time: none, hybrid, or null for the experiment's fallback.
+fallback: null
 # Width of the reported confidence intervals.
 confidence: 0.95
 # Bootstrap resamples for the step variance's interval.

@@ -65,7 +65,6 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     """Time one batch size in this process and return its row."""
     import torch
 
-    from piloc.env import PilocEnv
     from piloc.maps import load_dungeon
     from piloc.sim.config import WorldConfig
     from piloc.sim.reference import ReferenceWorld
@@ -153,14 +152,9 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
 
 
 def _build_env(config, maps, batch, extra):
-    from piloc.env import PilocEnv
-
-    if extra is None:
-        return PilocEnv(config, maps, batch_size=batch)
-    # Variants with plugins are built through the plugin system (piloc.bench.variants).
     from piloc.bench.variants import build_variant
 
-    return build_variant(extra, config, maps, batch)
+    return build_variant(extra or "bare", config, maps, batch)
 
 
 def format_table(rows: list[dict]) -> str:

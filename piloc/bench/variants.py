@@ -4,20 +4,21 @@ from __future__ import annotations
 
 
 def build_variant(name: str, world, maps, batch: int):
-    """A :class:`PilocEnv` for benchmark variant ``name``.
+    """A :class:`PilocEnv` for benchmark variant ``name``, built by :func:`piloc.build.make_env`.
 
-    ``plugins``: the full PILOC config through the plugin system: range comm,
-    the four SPEC reward terms (plus the zero-weight target-found term) and
-    the hybrid fallback planner, so its row shows what plugin dispatch, the
-    reward terms and the planner cost over the bare step.
-    ``plugins-no-planner``: the same without the planner, isolating dispatch
-    and reward terms. (Random actions make agents "stuck" far more often
-    than a policy does, so the planner's share here is a worst case.)
+    ``bare``: the ``piloc`` experiment without a fallback planner (range comm
+    and the paper's reward terms, which the step kernel computes); every
+    environment is built this way, so this is also the default.
+    ``plugins``: the same with the hybrid fallback planner, so its row shows
+    what the planner costs over the bare step (random actions make agents
+    "stuck" far more often than a policy does, so this is a worst case).
+    ``plugins-no-planner``: the same as ``bare`` (kept so older tables can
+    be rerun with their variant names).
     """
     from piloc.build import make_env
     from piloc.config import load_config
 
-    fallbacks = {"plugins": "hybrid", "plugins-no-planner": "none"}
+    fallbacks = {"bare": "none", "plugins": "hybrid", "plugins-no-planner": "none"}
     if name not in fallbacks:
         raise ValueError(f"unknown benchmark variant {name!r}; known: {', '.join(fallbacks)}")
     config = load_config("piloc", [f"fallback={fallbacks[name]}", f"world.n_agents={world.n_agents}"])

@@ -8,7 +8,14 @@
 
 from piloc.eval.config import EvalConfig, draw_scenarios, eval_config
 from piloc.eval.metrics import METRICS, EpisodeRecords, Estimate, compute_metrics
-from piloc.eval.policies import POLICIES, CheckpointPolicy, FrontierBaseline, Policy, RandomPolicy, make_policy
+from piloc.eval.policies import (
+    POLICIES,
+    CheckpointPolicy,
+    FrontierBaseline,
+    Policy,
+    RandomPolicy,
+    make_policy,
+)
 from piloc.eval.runner import EvalResult, evaluate
 
 __all__ = [

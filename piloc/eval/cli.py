@@ -28,7 +28,8 @@ def _policy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", choices=sorted(POLICIES), default="frontier",
                         help="what acts (default: frontier)")
     parser.add_argument("--checkpoint", metavar="PATH", help="trained policy file for --policy checkpoint")
-    parser.add_argument("--fallback", help="fallback planner: none or hybrid (default: eval.fallback, none)")
+    parser.add_argument("--fallback", help="fallback planner: none, hybrid or an installed one, as fallback=NAME "
+                                             "(default: the experiment's, normally none)")
     parser.add_argument("--seed", type=int, help="scenario draw seed (default: eval.seed, 0)")
     parser.add_argument("--max-steps", type=int, help="episode step limit (default: eval.max_steps, 250)")
     parser.add_argument("--agents", type=int, help="agents per scenario (default: eval.n_agents, 2)")
@@ -86,7 +87,7 @@ def record_scenario(config, policy, eval_cfg, scenario: int, scale: int = 6):
 
     config = evaluation_config(config, eval_cfg)
     map_set = load_maps(config, "eval")
-    env = make_env(config, 1, split="eval", autoreset=False, fallback=eval_cfg.fallback, maps=map_set,
+    env = make_env(config, 1, split="eval", autoreset=False, maps=map_set,
                    threads=eval_cfg.threads)
     map_ids, env_seeds = draw_scenarios(eval_cfg.seed, scenario + 1, env.sim.n_maps)
     map_id, env_seed = int(map_ids[-1]), int(env_seeds[-1])

@@ -23,12 +23,13 @@ and the batch size never changes which episode a scenario is.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Optional
 
 import numpy as np
 
 from piloc.sim import hashing
+from piloc.validation import ConfigError, allowed, check_fields
 
 #: Second key of the map permutation's generator, so it is a stream of its own.
 SCENARIO_STREAM = 0x5CE7A210
@@ -44,55 +45,43 @@ class EvalConfig:
     """
 
     #: Number of scenarios (episodes), each a test map with its own environment seed.
-    scenarios: int = 250
+    scenarios: int = field(default=250, metadata=allowed(1))
     #: Seed of the scenario draw (which maps, which env seeds; module doc). Fixed
     #: so every method sees the same scenarios; vary it for independent repeats.
-    seed: int = 0
+    seed: int = field(default=0, metadata=allowed(0, 2**63, high_open=True))
     #: Agents per scenario (replaces world.n_agents).
-    n_agents: int = 2
+    n_agents: int = field(default=2, metadata=allowed(1))
     #: Targets per scenario (replaces world.n_targets).
-    n_targets: int = 6
+    n_targets: int = field(default=6, metadata=allowed(1))
     #: Step limit (replaces world.max_steps); a failed episode counts this many steps in AS.
-    max_steps: int = 250
+    max_steps: int = field(default=250, metadata=allowed(1))
     #: Map split the scenarios come from (replaces maps.eval_split; "test" or "train").
-    split: str = "test"
-    #: Fallback planner during evaluation: "none", "hybrid" or any installed planner.
-    fallback: str = "none"
+    split: str = field(default="test", metadata=allowed(choices=("test", "train")))
+    #: Fallback planner during evaluation: "none", "hybrid" or any installed planner,
+    #: chosen exactly as the override ``fallback=NAME`` would (its configs/fallback file,
+    #: or the experiment's fallback.params when it is the experiment's planner); null
+    #: (the default) keeps the experiment's own fallback.
+    fallback: Optional[str] = None
     #: Environments stepped together; None runs all scenarios in one batch.
-    batch_size: Optional[int] = None
+    batch_size: Optional[int] = field(default=None, metadata=allowed(1))
     #: Level of every confidence interval.
-    confidence: float = 0.95
+    confidence: float = field(default=0.95, metadata=allowed(0.0, 1.0, low_open=True, high_open=True))
     #: Resamples of the bootstrap interval of SV (percentile bootstrap).
-    bootstrap_samples: int = 2000
+    bootstrap_samples: int = field(default=2000, metadata=allowed(1))
     #: Seed of the bootstrap resampling (results are reproducible).
-    bootstrap_seed: int = 0
+    bootstrap_seed: int = field(default=0, metadata=allowed(0))
     #: Checkpoint policies act greedily (argmax) when true; by default they sample
     #: from the actor's distribution, as the paper's actor does (seeded, so reproducible).
     deterministic: bool = False
     #: Taichi CPU threads; None uses every core (set per worker by the experiment runner).
-    threads: Optional[int] = None
+    threads: Optional[int] = field(default=None, metadata=allowed(1))
 
     def validate(self) -> "EvalConfig":
-        """Raise ``ValueError`` naming the first field outside its allowed range."""
-
-        def need(ok: bool, key: str, what: str) -> None:
-            if not ok:
-                raise ValueError(f"eval.{key}={getattr(self, key)!r} is not allowed; {what}")
-
-        for key in ("scenarios", "n_agents", "n_targets", "max_steps"):
-            value = getattr(self, key)
-            need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, key, "give an integer >= 1")
-        need(isinstance(self.seed, int) and 0 <= self.seed < 2**63, "seed", "give an integer >= 0")
-        need(self.split in ("test", "train"), "split", "allowed: 'test', 'train'")
-        need(isinstance(self.fallback, str) and bool(self.fallback), "fallback", "give a planner name ('none', 'hybrid')")
-        need(self.batch_size is None or (isinstance(self.batch_size, int) and self.batch_size >= 1),
-             "batch_size", "give an integer >= 1, or null for all scenarios at once")
-        need(isinstance(self.confidence, float) and 0.0 < self.confidence < 1.0, "confidence",
-             "give a level strictly between 0 and 1")
-        need(isinstance(self.bootstrap_samples, int) and self.bootstrap_samples >= 1, "bootstrap_samples",
-             "give an integer >= 1")
-        need(self.threads is None or (isinstance(self.threads, int) and self.threads >= 1), "threads",
-             "give an integer >= 1, or null for every core")
+        """Raise :class:`~piloc.validation.ConfigError` naming the first field outside its allowed range."""
+        check_fields(self, "eval")
+        if self.fallback is not None and (not isinstance(self.fallback, str) or not self.fallback):
+            raise ConfigError(f"eval.fallback={self.fallback!r} must name a planner ('none', 'hybrid'), "
+                              "or be null for the experiment's own")
         return self
 
     @property
@@ -118,10 +107,10 @@ def eval_config(config=None, **overrides) -> EvalConfig:
     """
     from omegaconf import OmegaConf
 
-    from piloc.config import validate_params
+    from piloc.validation import validate_params
 
     values = {}
-    if config is not None and config.get("eval"):
+    if config is not None and config.get("eval") is not None:
         values = OmegaConf.to_container(config.eval, resolve=True)
     values.update({key: value for key, value in overrides.items() if value is not None})
     if isinstance(values.get("confidence"), int) and not isinstance(values.get("confidence"), bool):

@@ -27,7 +27,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from piloc.eval.config import EvalConfig, draw_scenarios
-from piloc.eval.metrics import METRICS, EpisodeRecords, Estimate, compute_metrics, format_estimate
+from piloc.eval.metrics import (
+    METRICS,
+    EpisodeRecords,
+    Estimate,
+    compute_metrics,
+    format_estimate,
+)
 
 #: Per-episode columns, in CSV order.
 EPISODE_COLUMNS = ("scenario", "map_id", "map_name", "env_seed", "success", "steps", "targets_found",
@@ -165,7 +171,9 @@ def read_episodes_csv(path) -> dict[str, list]:
 
 def evaluation_config(config: DictConfig, eval_cfg: EvalConfig) -> DictConfig:
     """A copy of ``config`` with the protocol's world settings and split of ``eval_cfg``."""
-    config = copy.deepcopy(config)
+    from piloc.config import with_fallback
+
+    config = with_fallback(copy.deepcopy(config), eval_cfg.fallback)
     config.world.n_agents = eval_cfg.n_agents
     config.world.n_targets = eval_cfg.n_targets
     config.world.max_steps = eval_cfg.max_steps
@@ -188,6 +196,7 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
         an :class:`EvalResult` with episodes in scenario order.
     """
     from piloc.build import load_maps, make_env
+    from piloc.config import resolve_plugins
     from piloc.eval.config import eval_config
 
     started = time.perf_counter()
@@ -196,7 +205,7 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     batch = eval_cfg.batch
     map_set = load_maps(config, "eval")
     names = [str(name) for name in getattr(map_set, "names", None) or []]
-    env = make_env(config, batch, split="eval", autoreset=False, fallback=eval_cfg.fallback,
+    env = make_env(config, batch, split="eval", autoreset=False,
                    maps=map_set, threads=eval_cfg.threads)
     map_ids, env_seeds = draw_scenarios(eval_cfg.seed, eval_cfg.scenarios, env.sim.n_maps)
     columns = {column: [None] * eval_cfg.scenarios for column in EPISODE_COLUMNS}
@@ -221,7 +230,8 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     share = sum(columns["fallback_steps"]) / agent_steps if agent_steps else 0.0
     return EvalResult(
         experiment=str(config.name), policy=str(getattr(policy, "name", type(policy).__name__)),
-        eval=eval_cfg.to_dict(), config=OmegaConf.to_container(config, resolve=True), episodes=columns,
+        eval=dict(eval_cfg.to_dict(), fallback=str(config.fallback.name)),
+        config=OmegaConf.to_container(resolve_plugins(config), resolve=True), episodes=columns,
         metrics=metrics, fallback_share=float(share), wall_time_s=time.perf_counter() - started,
     )
 

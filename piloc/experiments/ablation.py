@@ -20,9 +20,25 @@ import argparse
 from pathlib import Path
 
 from piloc.experiments import paper, shipped
-from piloc.experiments.common import POLICY_DIR, Plan, add_common_arguments, check_file, plan_from
-from piloc.experiments.report import (NOT_TRAINED, Series, Settings, bar_chart, cell, markdown_table, paper_cell,
-                                      series_of, summarize, write_results)
+from piloc.experiments.common import (
+    POLICY_DIR,
+    Plan,
+    add_common_arguments,
+    check_file,
+    plan_from,
+)
+from piloc.experiments.report import (
+    NOT_TRAINED,
+    Series,
+    Settings,
+    bar_chart,
+    cell,
+    markdown_table,
+    paper_cell,
+    series_of,
+    summarize,
+    write_results,
+)
 
 VARIANTS = tuple(paper.ABLATION)
 

@@ -33,8 +33,17 @@ import numpy as np
 
 from piloc.experiments import paper, shipped
 from piloc.experiments.common import Plan, add_common_arguments, check_file, plan_from
-from piloc.experiments.report import (Series, Settings, bar_chart, cell, markdown_table, paper_cell, series_of,
-                                      summarize, write_results)
+from piloc.experiments.report import (
+    Series,
+    Settings,
+    bar_chart,
+    cell,
+    markdown_table,
+    paper_cell,
+    series_of,
+    summarize,
+    write_results,
+)
 
 METRICS = ("SR", "AS", "SV", "ANTO")
 MODES = ("sampled", "greedy")

@@ -14,9 +14,25 @@ import argparse
 from pathlib import Path
 
 from piloc.experiments import paper, shipped
-from piloc.experiments.common import POLICY_DIR, Plan, add_common_arguments, check_file, plan_from
-from piloc.experiments.report import (NOT_TRAINED, Series, Settings, cell, line_chart, markdown_table, paper_cell,
-                                      series_of, summarize, write_results)
+from piloc.experiments.common import (
+    POLICY_DIR,
+    Plan,
+    add_common_arguments,
+    check_file,
+    plan_from,
+)
+from piloc.experiments.report import (
+    NOT_TRAINED,
+    Series,
+    Settings,
+    cell,
+    line_chart,
+    markdown_table,
+    paper_cell,
+    series_of,
+    summarize,
+    write_results,
+)
 
 AGENTS = (2, 3, 4, 5)
 

@@ -11,7 +11,13 @@ from __future__ import annotations
 import functools
 from importlib import resources
 
-from piloc.maps.archive import SPLITS, build_archive, read_archive, recentre, write_archive
+from piloc.maps.archive import (
+    SPLITS,
+    build_archive,
+    read_archive,
+    recentre,
+    write_archive,
+)
 from piloc.maps.components import is_connected, largest_component
 from piloc.maps.dungeon import convert_png
 from piloc.maps.mapset import MapError, MapSet, validate_grid

@@ -57,7 +57,12 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from piloc.maps.archive import build_archive, first_difference, license_path_for, license_text
+    from piloc.maps.archive import (
+        build_archive,
+        first_difference,
+        license_path_for,
+        license_text,
+    )
 
     source = _source(args)
     archive = Path(args.archive) if args.archive else _shipped_path()

@@ -58,7 +58,8 @@ fallback:
   name: none
   params: {}
 train:
-  total_env_steps: 923648
+  total_env_steps: 100000000
+  time_limit_minutes: 60.0
   num_envs: 64
   rollout_length: 32
   lr: 0.0005
@@ -66,7 +67,7 @@ train:
   adam_eps: 1.0e-05
   anneal_lr: false
   epochs: 2
-  minibatches: 2
+  minibatches: 8
   max_grad_norm: 0.5
   gamma: 0.99
   gae_lambda: 0.95
@@ -85,18 +86,48 @@ train:
   curriculum_reset_best: false
   stop_at_curriculum_end: false
   network:
-    patch: 4
-    conv_channels:
-    - 32
-    mixed_channels: 32
-    mixed_positions: 16
-    pheromone_channels:
-    - 16
-    - 16
-    pheromone_positions: 8
-    hidden: 128
+    model: egocentric
+    action_mask: true
     critic_input: state
+    critic_scalars: true
+    paper:
+      patch: 4
+      conv_channels:
+      - 32
+      mixed_channels: 32
+      mixed_positions: 16
+      pheromone_channels:
+      - 16
+      - 16
+      pheromone_positions: 8
+      hidden: 128
+    egocentric:
+      local_radius: 10
+      local_channels:
+      - 16
+      - 32
+      - 32
+      local_strides:
+      - 1
+      - 2
+      - 2
+      coarse_block: 4
+      coarse_window: 31
+      coarse_channels:
+      - 16
+      - 32
+      - 32
+      coarse_strides:
+      - 2
+      - 2
+      - 2
+      features: 256
+      hidden: 256
   seed: 1
+  precision: auto
+  validate_every: 40
+  validation_scenarios: 128
+  validation_seed: 1000
   torch_threads: 2
   checkpoint_every: 10
   log_every: 1

@@ -22,6 +22,18 @@ PURPOSE_PLACE = 3
 PURPOSE_TARGET_WALK = 4
 PURPOSE_LINK_DROP = 5  # used by lossy communication plugins
 PURPOSE_RANDOM_POLICY = 0x101  # the evaluator's uniform random policy
+#: Purposes set aside for plugins: ``PLUGIN_PURPOSES.start`` to ``PLUGIN_PURPOSES.stop - 1``.
+#: piloc itself never draws from them, so a plugin's random numbers never
+#: coincide with the world's; two plugins should pick different ones (and
+#: say which in their docs). 0x8000-0xFFFF: 32,768 purposes.
+PLUGIN_PURPOSES = range(0x8000, 0x10000)
+
+
+def plugin_purpose(index: int) -> int:
+    """The ``index``-th purpose set aside for plugins (0 <= index < 32768)."""
+    if not 0 <= index < len(PLUGIN_PURPOSES):
+        raise ValueError(f"plugin purpose index {index} is out of range; allowed 0..{len(PLUGIN_PURPOSES) - 1}")
+    return PLUGIN_PURPOSES[index]
 
 
 def stream(purpose: int, entity: int = 0) -> int:

@@ -63,9 +63,9 @@ Packed layouts:
   found so far, the last exchange's links (off-diagonal, nonzero), and how
   the last step left the episode (``END_*``: running, terminated: every
   target found, truncated: ``t`` reached ``max_steps``).
-* ``reward`` float32 [B, U]: SPEC's reward of the last step, written only
-  with ``PHASE_SPEC_REWARD`` (the same float32 operations as
-  ``piloc.env.spec_reward``).
+* ``reward`` float32 [B, U]: the fused reward terms of the last step
+  (``piloc.sim.reward``), written only with ``PHASE_FUSED_REWARD``, from the
+  packed coefficients ``reward_coef`` float32 [``reward.COEFFICIENTS``].
 * ``agent_ints`` int32 [B, U, 5]: row, col, collided, newly revealed, targets found.
 * ``agent_floats`` float32 [B, U, 3]: re-exploration sum, pheromone window
   sum now, one step earlier.
@@ -82,12 +82,14 @@ Packed layouts:
 * ``grid`` uint8 [B, U, 3, N, N] and ``state`` uint8 [B, 4, N, N], flat.
 """
 
+import functools
 import types
 
 import numpy as np
 import taichi as ti
 
 from piloc.sim import hashing
+from piloc.sim import reward as R
 
 # Column indices of the packed layouts.
 ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_SYNCED, ENV_FOUND, ENV_LINKS, ENV_END = range(8)
@@ -98,7 +100,7 @@ AGENT_REEXPLORE, AGENT_PHEROMONE, AGENT_PHEROMONE_BEFORE = range(3)
 TARGET_ROW, TARGET_COL, TARGET_FOUND = range(3)
 
 # Phase bits of the ``step`` kernel.
-PHASE_MOVE, PHASE_RANGE_LINKS, PHASE_SENSE, PHASE_STEPPING, PHASE_SPEC_REWARD = 1, 2, 4, 8, 16
+PHASE_MOVE, PHASE_RANGE_LINKS, PHASE_SENSE, PHASE_STEPPING, PHASE_FUSED_REWARD = 1, 2, 4, 8, 16
 
 # Action deltas in the paper's order: left, up, right, down.
 MOVE_ROWS = (0, -1, 0, 1)
@@ -149,6 +151,19 @@ def occupancy_code(known: ti.i32) -> ti.u8:
     elif known == 2:
         code = ti.u8(CODE_OBSTACLE)
     return code
+
+
+@functools.lru_cache(maxsize=None)
+def launch_probe():
+    """A small kernel ``probe(out int32 [n], source int32 [m], offset)`` that the bound-launch
+    self-check (``piloc.sim.launch.bound_path_works``) runs both ways and compares."""
+
+    @ti.kernel
+    def probe(out: ints1, source: ints1, offset: ti.i32):
+        for i in range(out.shape[0]):
+            out[i] = source[(i * 5) % source.shape[0]] + offset * i
+
+    return probe
 
 
 def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes: np.ndarray,
@@ -725,39 +740,53 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         if ti.static(U > 1):
             env_info[b, ENV_SYNCED] = complete
 
+    E, RE, CO, PH, TF = (R.OFFSETS[kind] for kind in R.FUSED_KINDS)
+
     @ti.func
-    def tally_env(b, max_steps, spec_reward, env_info: ti.template(), agent_ints: ti.template(),
-                  agent_floats: ti.template(), reward: ti.template()):
+    def tally_env(b, max_steps, fused_reward, env_info: ti.template(), agent_ints: ti.template(),
+                  agent_floats: ti.template(), reward: ti.template(), coef: ti.template()):
         """After a step's sensing (which counted the targets found so far): how the
-        step left the episode, and (``spec_reward``) SPEC's reward per agent."""
+        step left the episode, and (``fused_reward``) the fused reward terms per agent,
+        ``piloc.sim.reward`` operation for operation in float32."""
         end = END_RUNNING
         if env_info[b, ENV_FOUND] == G:
             end = END_TERMINATED
         elif env_info[b, ENV_T] >= max_steps:
             end = END_TRUNCATED
         env_info[b, ENV_END] = end
-        if spec_reward:
+        if fused_reward:
             for i in ti.static(range(U)):
-                # piloc.env.spec_reward, operation for operation in float32.
-                explore = ti.f32(0.5) * ti.f32(agent_ints[b, i, AGENT_REVEALED])
-                reexplore = ti.f32(0.1)
+                revealed = ti.f32(agent_ints[b, i, AGENT_REVEALED])
+                reexplore = coef[RE + 4]
                 if agent_ints[b, i, AGENT_FOUND] <= 0:
-                    reexplore = ti.f32(0.01) * agent_floats[b, i, AGENT_REEXPLORE] - ti.f32(1.0)
-                collision = ti.f32(-3.0) * ti.f32(agent_ints[b, i, AGENT_COLLIDED])
+                    reexplore = coef[RE + 2] * agent_floats[b, i, AGENT_REEXPLORE] + coef[RE + 3]
                 before = agent_floats[b, i, AGENT_PHEROMONE_BEFORE]
                 drop = before - agent_floats[b, i, AGENT_PHEROMONE]
                 relative = ti.f32(0.0)
                 if before > 0:
                     relative = drop / before
-                pheromone = ti.f32(0.1) * relative + ti.f32(0.1) * drop
-                reward[b, i] = explore + reexplore + collision + pheromone
+                values = ti.Vector([coef[E + 2] * revealed, reexplore,
+                                    -coef[CO + 2] * ti.f32(agent_ints[b, i, AGENT_COLLIDED]),
+                                    coef[PH + 2] * relative + coef[PH + 3] * drop,
+                                    coef[TF + 2] * ti.f32(agent_ints[b, i, AGENT_FOUND])], dt=ti.f32)
+                # Weighted sum of the present terms in FUSED_KINDS order; the first one
+                # present starts it (no "0 +"), as a torch sum of the same terms would.
+                total, started = ti.f32(0.0), 0
+                for k in ti.static(range(5)):
+                    at = ti.static((E, RE, CO, PH, TF)[k])
+                    if coef[at] != 0:
+                        weighted = coef[at + 1] * values[k]
+                        total = ti.select(started != 0, total + weighted, weighted)
+                        started = 1
+                reward[b, i] = total
 
     @ti.kernel
     def step(actions: ints2, mask: bytes1, phases: ti.i32, limit: ti.i32, max_steps: ti.i32, links: bytes3, pool: bytes1,
              env_info: ints2, seeable_cells: ints2, agent_ints: ints3, agent_floats: floats3,
              history: ints4, targets: ints3, known: bytes1, last_seen: shorts1, pheromone: floats1,
              pheromone_cells: ints2, window: floats4, grid: bytes1, state: bytes1,
-             grid_words: words1, state_words: words1, live_words: ints3, live_flags: bytes3, reward: floats2):
+             grid_words: words1, state_words: words1, live_words: ints3, live_flags: bytes3, reward: floats2,
+             reward_coef: floats1):
         """The phases of a step that ``phases`` names (bits, see :data:`PHASE_MOVE` ...), one
         task per environment so its cells stay in cache from the move to the last time mark.
 
@@ -767,7 +796,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
         ``PHASE_SENSE``: phases 3-5, sensing, map exchange along ``links``, observations;
         with ``PHASE_STEPPING`` also evaporation, aging and target finding (not right
         after a reset), then the tally (targets found, episode end against
-        ``max_steps``) and, with ``PHASE_SPEC_REWARD``, SPEC's reward.
+        ``max_steps``) and, with ``PHASE_FUSED_REWARD``, the fused reward terms.
         One kernel for all of them compiles the sensing code once.
         """
         for b in range(mask.shape[0]):
@@ -797,7 +826,7 @@ def build_kernels(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes
                     merge_observe_env(b, links, agent_ints, env_info, seeable_cells, known, last_seen, grid, state,
                                       live_words, live_flags)
                     if stepping:
-                        tally_env(b, max_steps, phases & PHASE_SPEC_REWARD, env_info, agent_ints, agent_floats,
-                                  reward)
+                        tally_env(b, max_steps, phases & PHASE_FUSED_REWARD, env_info, agent_ints, agent_floats,
+                                  reward, reward_coef)
 
     return types.SimpleNamespace(reset=reset, step=step)

@@ -10,22 +10,36 @@ the masks and the phase flags), then fills a fresh launch context with
 every argument's address directly, as Taichi's own path does.
 
 This uses three of Taichi's internal objects (the kernel, its launch
-context and the program's compile-and-launch calls), which exist in the pinned
-taichi 1.7.4. Where they are missing, where the backend copies arrays in
-and out at each launch (Vulkan, or tensors on another device), or when
-``PILOC_PLAIN_LAUNCH=1`` is set, it falls back to the public call path, so
-results never depend on which path ran (``tests/test_sim_launch.py``).
+context and the program's compile-and-launch calls), as they are in
+taichi 1.7.4, so it is guarded three ways:
+
+* it binds only under exactly that Taichi version (:data:`BOUND_TAICHI_VERSION`);
+* before the first binding in a process it checks itself: a small probe
+  kernel is launched both ways and must write the same values
+  (:func:`bound_path_works`);
+* any error of a bound launch switches that kernel to the public path for
+  good, with a warning, and the launch is made there.
+
+Where it does not bind (another version, a failed probe, a backend that
+copies arrays in and out at each launch, or ``PILOC_PLAIN_LAUNCH=1``) the
+public call path runs, and results never depend on which path ran
+(``tests/test_sim_launch.py``). Tensors bound at fixed positions must keep
+their storage: the simulator exposes them as read-only attributes.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import time
+import warnings
 from typing import Sequence
 
 import torch
 
 PLAIN_LAUNCH_VARIABLE = "PILOC_PLAIN_LAUNCH"
+#: The Taichi version whose internals the bound launch was written for.
+BOUND_TAICHI_VERSION = (1, 7, 4)
 
 
 class BoundKernel:
@@ -46,7 +60,7 @@ class BoundKernel:
         self._args = list(args)
         self._varying = tuple(varying)
         self._samples = {i: _signature(self._args[i]) for i in self._varying}
-        plain = os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1"
+        plain = os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1" or not bound_path_works()
         self._bound = None if plain else _bind(kernel, self._args, self._varying)
         #: Wall time spent in calls, in seconds (launch and, on the CPU, where
         #: launches return when the kernel is done, its execution).
@@ -75,12 +89,20 @@ class BoundKernel:
                 )
             if isinstance(value, torch.Tensor) and not value.is_contiguous():
                 raise ValueError(f"argument {position} of {self._kernel.__name__} must be contiguous")
-        if self._bound is None:
-            args = self._args
-            for position, value in zip(self._varying, values):
-                args[position] = value
-            self._kernel(*args)
-            return
+        if self._bound is not None:
+            try:
+                self._launch_bound(values)
+                return
+            except Exception as error:  # noqa: BLE001 - any failure of the internals path: use the public one
+                warnings.warn(f"bound launch of {self._kernel.__name__} failed ({type(error).__name__}: {error}); "
+                              "using Taichi's public call path from now on", RuntimeWarning, stacklevel=3)
+                self._bound = None
+        args = self._args
+        for position, value in zip(self._varying, values):
+            args[position] = value
+        self._kernel(*args)
+
+    def _launch_bound(self, values) -> None:
         program, primal, key, (fixed, fixed_ints) = self._bound
         # As Taichi's own path does on every launch: the compiled kernel and a
         # fresh launch context. Reusing either across launches was seen to
@@ -100,6 +122,41 @@ class BoundKernel:
                 set_int((position,), int(value))
         compiled = program.compile_kernel(program.config(), program.get_device_caps(), taichi_kernel)
         program.launch_kernel(compiled, context)
+
+
+def _taichi_version() -> tuple[int, ...]:
+    import taichi as ti
+
+    return tuple(ti.__version__)
+
+
+@functools.lru_cache(maxsize=None)
+def bound_path_works() -> bool:
+    """Whether bound launches may be used in this process: the pinned Taichi version, and a probe
+    kernel launched through the bound path writes exactly what the public path writes."""
+    try:
+        if _taichi_version() != BOUND_TAICHI_VERSION:
+            return False
+        import taichi as ti
+        from taichi.lang import impl
+
+        if impl.current_cfg().arch not in (ti.cpu, ti.x64, ti.arm64):
+            return False  # the probe runs on CPU tensors; other backends bind through the same calls
+        from piloc.sim.kernels import launch_probe
+
+        out_plain, out_bound = torch.zeros(64, dtype=torch.int32), torch.zeros(64, dtype=torch.int32)
+        source = torch.arange(64, dtype=torch.int32) * 7
+        probe = launch_probe()
+        probe(out_plain, source, 3)
+        bound = _bind(probe, [out_bound, source, 0], (2,))
+        if bound is None:
+            return False
+        kernel = object.__new__(BoundKernel)
+        kernel._kernel, kernel._args, kernel._varying, kernel._bound = probe, [out_bound, source, 0], (2,), bound
+        kernel._launch_bound((3,))
+        return bool(torch.equal(out_plain, out_bound))
+    except Exception:  # noqa: BLE001 - any surprise in Taichi's internals means: do not bind
+        return False
 
 
 def _signature(value):

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from piloc.sim import hashing
+from piloc.sim import hashing, reward
 from piloc.sim.config import WorldConfig
 from piloc.sim.los import sight_table
 
@@ -51,6 +51,39 @@ def mark_code(age: int, config: WorldConfig) -> int:
     f32 = np.float32
     mark = min(f32(config.time_mark_max), f32(config.time_mark_rate) * f32(age))
     return int(np.floor(f32(mark) / f32(config.time_mark_max) * f32(MARK_LEVELS) + f32(0.5)))
+
+
+def fused_reward(quantities: dict, coefficients) -> np.ndarray:
+    """float32 [B, U]: the weighted sum of the fused reward terms present in ``coefficients``.
+
+    Args:
+        quantities: ``newly_revealed``, ``found_by_agent``, ``collided`` (int)
+            and ``reexplore_sum``, ``pheromone_sum``, ``pheromone_sum_before``
+            (float32), each [B, U] (numpy arrays or CPU tensors).
+        coefficients: a packed vector (``piloc.sim.reward.pack``).
+    """
+    f32 = np.float32
+    q = {key: np.asarray(value) for key, value in quantities.items()}
+    coef = np.asarray(coefficients, f32)
+    e, re_, co, ph, tf = (reward.OFFSETS[kind] for kind in reward.FUSED_KINDS)
+    before, now = q["pheromone_sum_before"].astype(f32), q["pheromone_sum"].astype(f32)
+    drop = before - now
+    safe = np.where(before > 0, before, f32(1))
+    relative = np.where(before > 0, drop / safe, f32(0))
+    found = q["found_by_agent"]
+    values = [
+        coef[e + 2] * q["newly_revealed"].astype(f32),
+        np.where(found > 0, coef[re_ + 4], coef[re_ + 2] * q["reexplore_sum"].astype(f32) + coef[re_ + 3]),
+        -coef[co + 2] * q["collided"].astype(f32),
+        coef[ph + 2] * relative + coef[ph + 3] * drop,
+        coef[tf + 2] * found.astype(f32),
+    ]
+    total = None
+    for start, value in zip((e, re_, co, ph, tf), values):
+        if coef[start] != 0:
+            weighted = (coef[start + 1] * value).astype(f32)
+            total = weighted if total is None else (total + weighted).astype(f32)
+    return np.zeros(found.shape, f32) if total is None else total
 
 
 def range_links(positions: np.ndarray, comm_range: float) -> np.ndarray:
@@ -82,6 +115,8 @@ class ReferenceWorld:
         self.maps = np.asarray(maps, dtype=bool)
         self.sight = sight_table(float(config.view_radius))
         self.free_cells = [np.flatnonzero(m.reshape(-1)) for m in self.maps]
+        #: The fused reward terms ``step`` reports (``piloc.sim.reward.pack``); SPEC's by default.
+        self.reward_coefficients = reward.PAPER.copy()
 
     # ------------------------------------------------------------------ helpers
     def _is_free(self, b: int, row: int, col: int) -> bool:
@@ -204,7 +239,7 @@ class ReferenceWorld:
         terminated = self.target_found.all(axis=1)
         truncated = (self.t >= c.max_steps) & ~terminated
         result = {
-            "reward": self.reward(),
+            "reward": self.reward(self.reward_coefficients),
             "terminated": terminated.copy(),
             "truncated": truncated.copy(),
             "collided": self.collided.copy(),
@@ -309,17 +344,17 @@ class ReferenceWorld:
                     self.last_seen[b, i] = np.maximum(self.last_seen[b, i], last_seen[j])
 
     # ---------------------------------------------------------------- rewards
-    def reward(self) -> np.ndarray:
-        """float32 [B, U]: SPEC's r_e + r_re + r_co + r_ph with default weights."""
-        f32 = np.float32
-        explore = f32(0.5) * self.newly_revealed.astype(f32)
-        reexplore = np.where(self.found_by_agent > 0, f32(0.1), f32(0.01) * self.reexplore_sum - f32(1))
-        collision = f32(-3) * self.collided.astype(f32)
-        before, now = self.pheromone_sum_before, self.pheromone_sum
-        safe = np.where(before > 0, before, f32(1))
-        relative = np.where(before > 0, (before - now) / safe, f32(0))
-        pheromone = f32(0.1) * relative + f32(0.1) * (before - now)
-        return (explore + reexplore + collision + pheromone).astype(f32)
+    def reward(self, coefficients: np.ndarray | None = None) -> np.ndarray:
+        """float32 [B, U]: the fused reward terms (:func:`fused_reward`) of the last step.
+
+        Args:
+            coefficients: a packed vector (``piloc.sim.reward.pack``); default
+                SPEC's reward with the paper's weights (``reward.PAPER``).
+        """
+        quantities = {"newly_revealed": self.newly_revealed, "found_by_agent": self.found_by_agent,
+                      "reexplore_sum": self.reexplore_sum, "collided": self.collided,
+                      "pheromone_sum": self.pheromone_sum, "pheromone_sum_before": self.pheromone_sum_before}
+        return fused_reward(quantities, reward.PAPER if coefficients is None else coefficients)
 
     # ------------------------------------------------------------ observation
     def observe(self) -> dict:

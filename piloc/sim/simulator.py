@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from piloc.sim import kernels as K
+from piloc.sim import reward as R
 from piloc.sim.backend import start_taichi
 from piloc.sim.config import WorldConfig
 from piloc.sim.launch import BoundKernel
@@ -166,38 +167,45 @@ class Simulator:
         def tensor(array):
             return torch.from_numpy(np.ascontiguousarray(array)).to(device)
 
-        self.pool, self.free_cells, self.seeable_cells = tensor(pool), tensor(free_cells), tensor(seeable_cells)
+        self._tensors: dict[str, torch.Tensor] = {}
+        self._tensors.update(pool=tensor(pool), free_cells=tensor(free_cells), seeable_cells=tensor(seeable_cells))
         self.n_maps = len(pool)
+
+        # Every tensor a kernel holds by address lives here, read through read-only
+        # attributes (see BOUND_TENSORS): rebinding one would leave the kernels on the old storage.
+        t = self._tensors
 
         def zeros(*shape, dtype=torch.int32):
             return torch.zeros(shape, dtype=dtype, device=device)
 
-        self.env_info = zeros(B, 8)
-        self.agent_ints = zeros(B, U, 5)
-        self.agent_floats = zeros(B, U, 3, dtype=torch.float32)
-        self.history = zeros(B, U, H, 2)
-        self.targets = zeros(B, G, 3)
-        self.known = zeros(B, U, N, N, dtype=torch.uint8)
-        self.last_seen = torch.full((B, U, N, N), -1, dtype=torch.int16, device=device)
-        self.pheromone = zeros(B, N, N, dtype=torch.float32)
+        t["env_info"] = zeros(B, 8)
+        t["agent_ints"] = zeros(B, U, 5)
+        t["agent_floats"] = zeros(B, U, 3, dtype=torch.float32)
+        t["history"] = zeros(B, U, H, 2)
+        t["targets"] = zeros(B, G, 3)
+        t["known"] = zeros(B, U, N, N, dtype=torch.uint8)
+        t["last_seen"] = torch.full((B, U, N, N), -1, dtype=torch.int16, device=device)
+        t["pheromone"] = zeros(B, N, N, dtype=torch.float32)
         # Cells with pheromone, listed so that evaporation visits only them.
-        self.pheromone_cells = zeros(B, free_cells.shape[1])
-        self.grid = zeros(B, U, 3, N, N, dtype=torch.uint8)
-        self.window = zeros(B, U, config.window, config.window, dtype=torch.float32)
-        self.state = zeros(B, 4, N, N, dtype=torch.uint8)
+        t["pheromone_cells"] = zeros(B, free_cells.shape[1])
+        t["grid"] = zeros(B, U, 3, N, N, dtype=torch.uint8)
+        t["window"] = zeros(B, U, config.window, config.window, dtype=torch.float32)
+        t["state"] = zeros(B, 4, N, N, dtype=torch.uint8)
         # Per mark plane (agent i is plane i, the global state plane U): the
         # count, then the 8-cell words it has written a code below 255 to this
         # episode, in the order first written; and a flag per word. Aging
         # visits only these words (piloc.sim.kernels).
         words = -(-N * N // 8)
-        self.live_words = zeros(B, U + 1, 1 + words)
-        self.live_flags = zeros(B, U + 1, words, dtype=torch.uint8)
-        # SPEC's reward of the last step, computed inside the step kernel when
-        # spec_reward is set (the env sets it when its reward is the default).
-        self.reward = zeros(B, U, dtype=torch.float32)
-        self.spec_reward = False
+        t["live_words"] = zeros(B, U + 1, 1 + words)
+        t["live_flags"] = zeros(B, U + 1, words, dtype=torch.uint8)
+        # The fused reward terms of the last step (piloc.sim.reward), computed inside
+        # the step kernel from the packed coefficients when any term is present.
+        t["reward"] = zeros(B, U, dtype=torch.float32)
+        self._reward_coefficients = torch.zeros(R.COEFFICIENTS, dtype=torch.float32, device=device)
+        self._fused_reward = False
         self._no_override = torch.full((B,), -1, dtype=torch.int32, device=device)
         self._no_actions = torch.zeros((B, U), dtype=torch.int32, device=device)
+        self._all = torch.ones(B, dtype=torch.uint8, device=device)
 
         self.kernels = compiled_kernels(config)
         # Flat views of the per-cell arrays, the layout the kernels index by hand.
@@ -218,12 +226,14 @@ class Simulator:
             self.agent_floats, self.history, self.targets, f["known"], f["last_seen"], f["pheromone"],
             self.pheromone_cells, f["grid"], f["state"], self.live_words, self.live_flags, f["known_words"],
             f["last_seen_words"], f["pheromone_words"], f["grid_words"], f["state_words"]], varying=(0, 1))
-        self.links = zeros(B, U, U, dtype=torch.uint8)
+        self._tensors["links"] = zeros(B, U, U, dtype=torch.uint8)
         self._step = BoundKernel(self.kernels.step, [
             zeros(B, U), mask, 0, 0, 0, self.links, f["pool"], self.env_info, self.seeable_cells,
             self.agent_ints, self.agent_floats, self.history, self.targets, f["known"], f["last_seen"],
             f["pheromone"], self.pheromone_cells, self.window, f["grid"], f["state"], f["grid_words"],
-            f["state_words"], self.live_words, self.live_flags, self.reward], varying=(0, 1, 2, 3, 4, 5))
+            f["state_words"], self.live_words, self.live_flags, self.reward, self._reward_coefficients],
+            varying=(0, 1, 2, 3, 4, 5))
+        self._range_graph = zeros(B, U, U, dtype=torch.uint8)
 
     @property
     def kernel_seconds(self) -> float:
@@ -235,6 +245,67 @@ class Simulator:
         asynchronous and it counts only what the launch calls wait for.
         """
         return self._reset.seconds + self._step.seconds
+
+    # ----------------------------------------------------------------- rules
+    def set_reward(self, coefficients) -> None:
+        """The fused reward terms the step kernel computes into :attr:`reward`.
+
+        Args:
+            coefficients: a packed float32 vector (``piloc.sim.reward.pack``);
+                with no term present the kernel computes no reward (``reward`` stays 0).
+        """
+        values = torch.as_tensor(coefficients, dtype=torch.float32)
+        if tuple(values.shape) != (R.COEFFICIENTS,):
+            raise ValueError(f"reward coefficients must be float32 [{R.COEFFICIENTS}], got {tuple(values.shape)}")
+        self._reward_coefficients.copy_(values)  # in place: the step kernel holds its address
+        self._fused_reward = not R.is_empty(values)
+
+    @property
+    def computes_reward(self) -> bool:
+        """Whether the step kernel computes fused reward terms into :attr:`reward`."""
+        return self._fused_reward
+
+    @property
+    def reward_coefficients(self) -> torch.Tensor:
+        """float32 [COEFFICIENTS], the packed fused reward terms (a copy; set with :meth:`set_reward`)."""
+        return self._reward_coefficients.clone()
+
+    def range_graph(self, comm_range: float) -> torch.Tensor:
+        """uint8 [B, U, U]: 1 where agents i != j are within Euclidean ``comm_range`` cells now.
+
+        Computed by the step kernel's range-link phase (the engine's one
+        definition of the range graph; the numpy reference has the other).
+        The tensor is rewritten by the next call: clone what you keep.
+        """
+        self._step(self._no_actions, self._all, K.PHASE_RANGE_LINKS, range_limit(comm_range), 0, self._range_graph)
+        return self._range_graph
+
+    # ------------------------------------------------------------ exact resume
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Copies of every per-environment state tensor (:data:`STATE_TENSORS`) and the reward terms."""
+        state = {name: self._tensors[name].clone() for name in STATE_TENSORS}
+        state["reward_coefficients"] = self._reward_coefficients.clone()
+        return state
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore :meth:`state_dict` in place (the kernels keep their bindings).
+
+        Raises:
+            ValueError: naming a missing tensor, or one whose shape does not fit this simulator.
+        """
+        missing = [name for name in STATE_TENSORS if name not in state]
+        if missing:
+            raise ValueError(f"simulator state has no {', '.join(map(repr, missing))}: it was saved by an older "
+                             "piloc or for another simulator")
+        for name in STATE_TENSORS:
+            target, value = self._tensors[name], state[name]
+            if tuple(value.shape) != tuple(target.shape) or value.dtype != target.dtype:
+                raise ValueError(f"simulator state {name!r} is {value.dtype} {tuple(value.shape)}, this simulator "
+                                 f"holds {target.dtype} {tuple(target.shape)}; was the world config changed?")
+        for name in STATE_TENSORS:
+            self._tensors[name].copy_(state[name])
+        if "reward_coefficients" in state:
+            self.set_reward(state["reward_coefficients"])
 
     # ----------------------------------------------------------------- views
     @property
@@ -270,7 +341,9 @@ class Simulator:
         ``collided`` int32 (1 when the move was blocked), ``newly_revealed``
         int32 (n_e), ``found_by_agent`` int32 (targets this agent saw found),
         ``reexplore_sum`` float32 (sum of 1 + v_m / mark_max over passable cells
-        in view), ``pheromone_sum`` / ``pheromone_sum_before`` float32 (I and I').
+        in view), ``pheromone_sum`` / ``pheromone_sum_before`` float32 (I and I');
+        ``positions`` and ``positions_before`` int32 [B, U, 2], each agent's cell
+        after and before the step's move (equal right after a reset).
         """
         return {
             "collided": self.agent_ints[..., K.AGENT_COLLIDED],
@@ -279,6 +352,8 @@ class Simulator:
             "reexplore_sum": self.agent_floats[..., K.AGENT_REEXPLORE],
             "pheromone_sum": self.agent_floats[..., K.AGENT_PHEROMONE],
             "pheromone_sum_before": self.agent_floats[..., K.AGENT_PHEROMONE_BEFORE],
+            "positions": self.positions,
+            "positions_before": self.history[:, :, 1],
         }
 
     # --------------------------------------------------------------- phases
@@ -315,7 +390,7 @@ class Simulator:
         """:meth:`move`, range links and :meth:`sense_and_observe` in one kernel launch.
 
         The same world as ``move``, then ``sense_and_observe`` with
-        ``piloc.env.range_links(positions, comm_range)``, in one task per
+        :meth:`range_graph` ``(comm_range)``, in one task per
         environment (its cells stay in cache from the move to the last time
         mark, and no link mask is built in between).
 
@@ -351,4 +426,28 @@ class Simulator:
         return self.links
 
     def _stepping_phases(self) -> int:
-        return K.PHASE_STEPPING | (K.PHASE_SPEC_REWARD if self.spec_reward else 0)
+        return K.PHASE_STEPPING | (K.PHASE_FUSED_REWARD if self._fused_reward else 0)
+
+
+#: Per-environment state: everything :meth:`Simulator.state_dict` saves.
+STATE_TENSORS = ("env_info", "agent_ints", "agent_floats", "history", "targets", "known", "last_seen", "pheromone",
+                 "pheromone_cells", "grid", "window", "state", "live_words", "live_flags", "reward", "links")
+#: Every tensor the kernels hold by address: the state and the map pool.
+BOUND_TENSORS = STATE_TENSORS + ("pool", "free_cells", "seeable_cells")
+
+
+def _read_only(name: str) -> property:
+    def get(self):
+        return self._tensors[name]
+
+    def refuse(self, value):
+        raise AttributeError(
+            f"Simulator.{name} is bound to the step kernels by address and cannot be replaced; "
+            f"write into it in place instead (sim.{name}.copy_(...) or sim.{name}[...] = ...)"
+        )
+
+    return property(get, refuse, doc=f"The ``{name}`` tensor (read-only attribute; write in place).")
+
+
+for _name in BOUND_TENSORS:
+    setattr(Simulator, _name, _read_only(_name))

@@ -10,16 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from piloc.validation import ConfigError, allowed, check_fields
+
 CRITIC_INPUTS = ("state", "state+local", "local")
 #: The models ``train.network.model`` chooses from (``configs/model/``).
 MODELS = ("egocentric", "paper")
 PRECISIONS = ("auto", "float32", "bfloat16")
-
-
-def _positive_ints(where: str, values) -> None:
-    values = tuple(values)
-    if len(values) < 1 or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in values):
-        raise ValueError(f"{where}={list(values)} must be one or more positive integers")
 
 
 @dataclass
@@ -28,76 +24,63 @@ class PaperModelConfig:
 
     #: Side of the square patches the first convolution reads (kernel = stride).
     #: 4 turns a 60x60 map into 15x15 features; 1 means a 3x3 stride-1 first conv.
-    patch: int = 4
+    patch: int = field(default=4, metadata=allowed(1))
     #: Output channels of each map encoder's convolutions, in order (at least one).
     #: The first reads the patch grid: a (3*patch)-wide conv with stride ``patch``.
-    conv_channels: tuple[int, ...] = (32,)
+    conv_channels: tuple[int, ...] = field(default=(32,), metadata=allowed(1, each=True))
     #: Width of the FC layer applied along the channel axis of the conv features.
-    mixed_channels: int = 32
+    mixed_channels: int = field(default=32, metadata=allowed(1))
     #: Width of the FC layer applied along the (transposed) position axis.
-    mixed_positions: int = 16
+    mixed_positions: int = field(default=16, metadata=allowed(1))
     #: Conv channels of the pheromone-window encoder (11x11 input, no patching;
     #: 3x3 stride-1 convs), in order (at least one).
-    pheromone_channels: tuple[int, ...] = (16, 16)
+    pheromone_channels: tuple[int, ...] = field(default=(16, 16), metadata=allowed(1, each=True))
     #: Position-axis FC width of the pheromone encoder.
-    pheromone_positions: int = 8
+    pheromone_positions: int = field(default=8, metadata=allowed(1))
     #: Hidden width of the actor and critic output heads (one ReLU layer each).
-    hidden: int = 128
+    hidden: int = field(default=128, metadata=allowed(1))
 
     def validate(self) -> "PaperModelConfig":
-        if isinstance(self.patch, bool) or not isinstance(self.patch, int) or self.patch < 1:
-            raise ValueError(f"train.network.paper.patch={self.patch!r} must be a positive integer")
-        for key in ("mixed_channels", "mixed_positions", "pheromone_positions", "hidden"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"train.network.paper.{key}={getattr(self, key)} must be at least 1")
-        for key in ("conv_channels", "pheromone_channels"):
-            _positive_ints(f"train.network.paper.{key}", getattr(self, key))
+        check_fields(self, "train.network.paper")
         return self
-
 
 @dataclass
 class EgocentricModelConfig:
     """Widths of the egocentric network (``model=egocentric``; layout in :mod:`piloc.train.egocentric`)."""
 
     #: The local view is (2 * local_radius + 1) cells wide, centred on the agent.
-    local_radius: int = 10
+    local_radius: int = field(default=10, metadata=allowed(1))
     #: Output channels of the local view's 3x3 convolutions, in order.
-    local_channels: tuple[int, ...] = (16, 32, 32)
+    local_channels: tuple[int, ...] = field(default=(16, 32, 32), metadata=allowed(1, each=True))
     #: Stride of each of those convolutions (one per entry of local_channels).
-    local_strides: tuple[int, ...] = (1, 2, 2)
+    local_strides: tuple[int, ...] = field(default=(1, 2, 2), metadata=allowed(1, each=True))
     #: Side, in cells, of the blocks the coarse view averages.
-    coarse_block: int = 4
+    coarse_block: int = field(default=4, metadata=allowed(1))
     #: The coarse view is coarse_window x coarse_window blocks (odd), centred on the
     #: agent; 31 blocks of 4 cells reach every cell of a 60x60 map from anywhere.
-    coarse_window: int = 31
+    coarse_window: int = field(default=31, metadata=allowed(1))
     #: Output channels of the coarse view's 3x3 convolutions, in order.
-    coarse_channels: tuple[int, ...] = (16, 32, 32)
+    coarse_channels: tuple[int, ...] = field(default=(16, 32, 32), metadata=allowed(1, each=True))
     #: Stride of each of those convolutions (31 -> 16 -> 8 -> 4 blocks).
-    coarse_strides: tuple[int, ...] = (2, 2, 2)
+    coarse_strides: tuple[int, ...] = field(default=(2, 2, 2), metadata=allowed(1, each=True))
     #: Units each view's encoder ends with (an FC layer on its flattened convs).
-    features: int = 256
+    features: int = field(default=256, metadata=allowed(1))
     #: Width of the hidden layer after the views are concatenated.
-    hidden: int = 256
+    hidden: int = field(default=256, metadata=allowed(1))
 
     def validate(self) -> "EgocentricModelConfig":
-        for key in ("local_channels", "local_strides", "coarse_channels", "coarse_strides"):
-            _positive_ints(f"train.network.egocentric.{key}", getattr(self, key))
+        check_fields(self, "train.network.egocentric")
         for view in ("local", "coarse"):
             channels, strides = getattr(self, f"{view}_channels"), getattr(self, f"{view}_strides")
             if len(tuple(channels)) != len(tuple(strides)):
-                raise ValueError(
+                raise ConfigError(
                     f"train.network.egocentric.{view}_strides={list(strides)} must give one stride per entry of "
                     f"{view}_channels={list(channels)}"
                 )
-        for key in ("local_radius", "coarse_block", "coarse_window", "features", "hidden"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"train.network.egocentric.{key}={value!r} must be a positive integer")
         if self.coarse_window % 2 == 0:
-            raise ValueError(f"train.network.egocentric.coarse_window={self.coarse_window} must be odd, so the "
-                             "agent's block is the centre one")
+            raise ConfigError(f"train.network.egocentric.coarse_window={self.coarse_window} must be odd, so the "
+                              "agent's block is the centre one")
         return self
-
 
 @dataclass
 class NetworkConfig:
@@ -105,7 +88,7 @@ class NetworkConfig:
 
     #: "egocentric" (views centred on the agent; the default, piloc.train.egocentric) or
     #: "paper" (the paper's whole-map network, piloc.train.network).
-    model: str = "egocentric"
+    model: str = field(default="egocentric", metadata=allowed(choices=MODELS))
     #: Refuse moves into cells the agent's own M_o marks as obstacles, and off the
     #: grid, wherever the policy's distribution is used (rollout, ratio, entropy,
     #: evaluation). A masked policy never collides.
@@ -114,7 +97,7 @@ class NetworkConfig:
     #: of the agent's own cell so per-agent rewards can be told apart; "state+local"
     #: (paper model only): that plus the agent's own observation; "local": only the
     #: agent's own observation (the IPPO baseline).
-    critic_input: str = "state"
+    critic_input: str = field(default="state", metadata=allowed(choices=CRITIC_INPUTS))
     #: Give a state critic two numbers besides the maps: the fraction of targets
     #: still to find and the step count / world.max_steps.
     critic_scalars: bool = True
@@ -124,18 +107,10 @@ class NetworkConfig:
     egocentric: EgocentricModelConfig = field(default_factory=EgocentricModelConfig)
 
     def validate(self) -> "NetworkConfig":
-        if self.model not in MODELS:
-            raise ValueError(f"train.network.model={self.model!r} is not known; allowed: {', '.join(MODELS)}")
-        if self.critic_input not in CRITIC_INPUTS:
-            raise ValueError(
-                f"train.network.critic_input={self.critic_input!r} is not known; allowed: {', '.join(CRITIC_INPUTS)}"
-            )
+        check_fields(self, "train.network")
         if self.model == "egocentric" and self.critic_input == "state+local":
-            raise ValueError("train.network.critic_input='state+local' is for model=paper; the egocentric critic "
-                             "takes 'state' or 'local'")
-        for key in ("action_mask", "critic_scalars"):
-            if not isinstance(getattr(self, key), bool):
-                raise ValueError(f"train.network.{key} must be true or false, got {getattr(self, key)!r}")
+            raise ConfigError("train.network.critic_input='state+local' is for model=paper; the egocentric critic "
+                              "takes 'state' or 'local'")
         self.paper.validate()
         self.egocentric.validate()
         return self
@@ -160,52 +135,52 @@ class TrainConfig:
     # ------------------------------------------------------------ budget
     #: Stop after this many environment steps (one step of one environment; each
     #: covers ``n_agents`` agent-steps). Rounded up to whole updates.
-    total_env_steps: int = 20_000_000
+    total_env_steps: int = field(default=20_000_000, metadata=allowed(1))
     #: Also stop once the run's wall time (all resumed parts together) reaches this many
     #: minutes, after the update that crosses it (0: no time limit). The run's budget is
     #: then what it reached, recorded in metrics.csv; rerun it with that total_env_steps.
-    time_limit_minutes: float = 0.0
+    time_limit_minutes: float = field(default=0.0, metadata=allowed(0.0))
     #: Environments stepped together (the batch of the simulator).
-    num_envs: int = 64
+    num_envs: int = field(default=64, metadata=allowed(1))
     #: Steps per environment per update; one update trains on num_envs * rollout_length
     #: environment steps (times n_agents samples).
-    rollout_length: int = 32
+    rollout_length: int = field(default=32, metadata=allowed(1))
 
     # ------------------------------------------------------------ optimiser
     #: Adam learning rate of the actor.
-    lr: float = 5e-4
+    lr: float = field(default=5e-4, metadata=allowed(0.0, low_open=True))
     #: Adam learning rate of the critic (MAPPO trains the critic with its own rate).
-    critic_lr: float = 5e-4
+    critic_lr: float = field(default=5e-4, metadata=allowed(0.0, low_open=True))
     #: Adam epsilon (MAPPO's 1e-5).
-    adam_eps: float = 1e-5
+    adam_eps: float = field(default=1e-5, metadata=allowed(0.0, low_open=True))
     #: Decay both learning rates linearly to 0 over total_env_steps (CleanRL's anneal_lr).
     anneal_lr: bool = False
     #: Passes over each rollout (PPO epochs). Fewer than CleanRL's 4: the simulator
     #: costs ~2% of training, so fresh samples are cheaper than extra passes over old
     #: ones (each pass costs about three rollout forward passes).
-    epochs: int = 2
+    epochs: int = field(default=2, metadata=allowed(1))
     #: Minibatches per epoch; each holds whole environment steps (all agents of one
     #: environment at one time). 8 (256 environment steps, 512 agent-samples each)
     #: gives 16 optimiser steps per update: with 2 the policy barely moved (KL per
     #: update ~0.001, entropy stuck near its maximum; docs/how-to/train.md).
-    minibatches: int = 8
+    minibatches: int = field(default=8, metadata=allowed(1))
     #: Gradient norm clip, applied to the actor and the critic separately.
-    max_grad_norm: float = 0.5
+    max_grad_norm: float = field(default=0.5, metadata=allowed(0.0, low_open=True))
 
     # ------------------------------------------------------------ PPO losses
     #: Discount factor gamma (eq. 10).
-    gamma: float = 0.99
+    gamma: float = field(default=0.99, metadata=allowed(0.0, 1.0))
     #: GAE lambda. 1.0 is the paper's estimator (eq. 14): discounted rewards to the
     #: rollout end plus the discounted critic value there; 0.95 is MAPPO's default.
-    gae_lambda: float = 0.95
+    gae_lambda: float = field(default=0.95, metadata=allowed(0.0, 1.0))
     #: Policy ratio clip epsilon (eq. 16).
-    clip: float = 0.2
+    clip: float = field(default=0.2, metadata=allowed(0.0, low_open=True))
     #: Value clip epsilon (eq. 17), in the value normaliser's units; 0 disables it.
-    value_clip: float = 0.2
+    value_clip: float = field(default=0.2, metadata=allowed(0.0))
     #: Weight of the entropy bonus.
-    entropy_coef: float = 0.01
+    entropy_coef: float = field(default=0.01, metadata=allowed(0.0))
     #: Weight of the value loss in the total loss.
-    value_coef: float = 1.0
+    value_coef: float = field(default=1.0, metadata=allowed(0.0))
     #: Normalise advantages to zero mean, unit std over each rollout.
     normalize_advantages: bool = True
     #: Train the critic on returns normalised by running statistics (MAPPO's ValueNorm).
@@ -213,22 +188,22 @@ class TrainConfig:
     #: Decay of the value normaliser's running mean and mean square, applied once per
     #: update (MAPPO's 0.99999 is applied per minibatch; 0.995 tracks the curriculum's
     #: growing returns over about 200 updates).
-    value_norm_beta: float = 0.995
+    value_norm_beta: float = field(default=0.995, metadata=allowed(0.0, 1.0, high_open=True))
 
     # ------------------------------------------------------------ curriculum (paper 5.1)
     #: Grow the episode step limit during training (it replaces world.max_steps, which
     #: stays the evaluation limit); off means world.max_steps throughout.
     curriculum: bool = True
     #: First episode step limit.
-    curriculum_start: int = 10
+    curriculum_start: int = field(default=10, metadata=allowed(1))
     #: Added to the limit each time it grows.
-    curriculum_increment: int = 10
+    curriculum_increment: int = field(default=10, metadata=allowed(1))
     #: Largest limit; the limit stops growing there.
-    curriculum_max: int = 260
+    curriculum_max: int = field(default=260, metadata=allowed(1))
     #: M: the limit grows after this many consecutive finished episodes without a new
     #: best episode return (the paper does not give M). Episode return = the sum over
     #: agents of the episode's rewards (the team return).
-    curriculum_patience: int = 200
+    curriculum_patience: int = field(default=200, metadata=allowed(1))
     #: Forget the best return each time the limit grows, so the next growth waits until
     #: learning stalls at the new limit. Off is SPEC's literal rule: with the paper's
     #: rewards an untrained team's return falls as episodes lengthen (re-exploration
@@ -246,69 +221,42 @@ class TrainConfig:
     # ------------------------------------------------------------ run
     #: Seeds the network initialisation, action sampling, minibatch order and the
     #: environments (env b starts from hashing.env_seed(seed, b)).
-    seed: int = 1
+    seed: int = field(default=1, metadata=allowed(0))
     #: Arithmetic of the network's forward and backward passes: "float32";
     #: "bfloat16" (torch autocast: convolutions and matrix products in bfloat16,
     #: weights, optimiser, output layers and losses in float32), about twice as fast
     #: where the CPU has AMX tiles and slower where it has no bfloat16 instructions;
     #: or "auto": bfloat16 where the CPU has AMX, else float32 (the run's metrics.csv
     #: and policy files record which ran).
-    precision: str = "auto"
+    precision: str = field(default="auto", metadata=allowed(choices=PRECISIONS))
 
     # ------------------------------------------------------------ validation (piloc.train.validation)
     #: Validate every this many updates (and after the last); 0 turns validation off.
-    validate_every: int = 40
+    validate_every: int = field(default=40, metadata=allowed(0))
     #: Scenarios per validation, drawn from the train split (never the test split).
-    validation_scenarios: int = 128
+    validation_scenarios: int = field(default=128, metadata=allowed(1))
     #: Seed of the validation scenario draw (the same scenarios at every validation).
-    validation_seed: int = 1000
+    validation_seed: int = field(default=1000, metadata=allowed(0))
     #: torch intra-op threads (the simulator's Taichi threads are set at its start).
-    torch_threads: int = 2
+    torch_threads: int = field(default=2, metadata=allowed(1))
     #: Write a checkpoint every this many updates (and always after the last one).
-    checkpoint_every: int = 10
+    checkpoint_every: int = field(default=10, metadata=allowed(1))
     #: Write a metrics.csv row and TensorBoard scalars every this many updates.
-    log_every: int = 1
+    log_every: int = field(default=1, metadata=allowed(1))
     #: Show a tqdm progress bar.
     progress: bool = True
 
     def validate(self) -> "TrainConfig":
-        """Raise ``ValueError`` naming the first key outside its allowed range."""
-        positive = ("total_env_steps", "num_envs", "rollout_length", "epochs", "minibatches",
-                    "curriculum_start", "curriculum_increment", "curriculum_max", "curriculum_patience",
-                    "torch_threads", "checkpoint_every", "log_every")
-        for key in positive:
-            value = getattr(self, key)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"train.{key}={value!r} must be a positive integer")
+        """Raise :class:`~piloc.validation.ConfigError` naming the first key outside its allowed range."""
+        check_fields(self, "train")
         batch = self.num_envs * self.rollout_length
         if self.minibatches > batch:
-            raise ValueError(
+            raise ConfigError(
                 f"train.minibatches={self.minibatches} is more than the {batch} environment steps of a rollout "
                 "(num_envs * rollout_length)"
             )
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"train.precision={self.precision!r} is not known; allowed: {', '.join(PRECISIONS)}")
-        if not isinstance(self.time_limit_minutes, (int, float)) or not self.time_limit_minutes >= 0:
-            raise ValueError(f"train.time_limit_minutes={self.time_limit_minutes!r} must be 0 (none) or positive")
-        for key in ("validate_every", "validation_seed"):
-            value = getattr(self, key)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ValueError(f"train.{key}={value!r} must be an integer >= 0")
-        if not isinstance(self.validation_scenarios, int) or self.validation_scenarios < 1:
-            raise ValueError(f"train.validation_scenarios={self.validation_scenarios!r} must be a positive integer")
-        for key in ("gamma", "gae_lambda"):
-            if not 0.0 <= getattr(self, key) <= 1.0:
-                raise ValueError(f"train.{key}={getattr(self, key)} must lie in [0, 1]")
-        for key in ("lr", "critic_lr", "adam_eps", "clip", "max_grad_norm"):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"train.{key}={getattr(self, key)} must be positive")
-        for key in ("value_clip", "entropy_coef", "value_coef"):
-            if not getattr(self, key) >= 0:
-                raise ValueError(f"train.{key}={getattr(self, key)} must be 0 or more")
-        if not 0.0 <= self.value_norm_beta < 1.0:
-            raise ValueError(f"train.value_norm_beta={self.value_norm_beta} must lie in [0, 1)")
         if self.curriculum_start > self.curriculum_max:
-            raise ValueError(
+            raise ConfigError(
                 f"train.curriculum_start={self.curriculum_start} is above train.curriculum_max={self.curriculum_max}"
             )
         self.network.validate()

@@ -45,7 +45,8 @@ def action_mask(obstacles: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor)
 
     Args:
         obstacles: uint8 [..., N, N], the agent's ``M_o``.
-        rows, cols: int64 [...], the agent's cell (:func:`agent_cells`).
+        rows: int64 [...], the agent's row (:func:`agent_cells`).
+        cols: int64 [...], its column.
     """
     n = obstacles.shape[-1]
     flat = obstacles.reshape(-1, n * n)
@@ -73,7 +74,8 @@ def _gather_cells(table: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -
     """``table[k, rows[k, a, i], cols[k, a, j]]`` for channels-last ``table`` [K, P, Q, C].
 
     Args:
-        rows, cols: int64 [K, A, S] and [K, A, T], indices into ``table``'s two middle axes.
+        rows: int64 [K, A, S], indices into ``table``'s second axis.
+        cols: int64 [K, A, T], indices into its third axis.
     Returns:
         [K, A, S, T, C]: one flat ``index_select``, much faster than the
         equivalent broadcast advanced indexing.
@@ -91,7 +93,8 @@ def crop_around(maps: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor, radi
 
     Args:
         maps: [K, C, N, N] (any dtype; the observation's uint8 codes are cheapest).
-        rows, cols: int64 [K, A]: A crops per map.
+        rows: int64 [K, A], the centre rows of A crops per map.
+        cols: int64 [K, A], their columns.
         radius: the crop is ``2 * radius + 1`` cells wide.
         fill: one value per channel for cells off the grid.
     Returns:
@@ -136,8 +139,10 @@ def block_means_around(planes: torch.Tensor, rows: torch.Tensor, cols: torch.Ten
 
     Args:
         planes: float32 [K, C, N, N].
-        rows, cols: int64 [K, A]: A views per map.
-        block, window: block side in cells; view side in blocks (odd).
+        rows: int64 [K, A], the agents' rows (A views per map).
+        cols: int64 [K, A], their columns.
+        block: block side in cells.
+        window: view side in blocks (odd).
         off_grid: float32 [C], the value of an off-grid cell per channel.
     Returns:
         float32 [K, A, window, window, C].

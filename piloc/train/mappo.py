@@ -215,47 +215,14 @@ def value_loss(new_value: torch.Tensor, old_value: torch.Tensor, target: torch.T
 
 
 # ============================================================ environment state (exact resume)
-# Simulator tensors that hold the map pool, not a world's state.
-_CONSTANT_SIM_TENSORS = {"pool", "free_cells", "seeable_cells"}
-
-
 def env_state_dict(env) -> dict:
-    """Copies of every per-environment tensor of ``env`` and its simulator.
-
-    Everything batched (first dimension B) is state: positions, maps,
-    pheromone, targets, seeds and episode counters, the observation buffers,
-    episode sums. The map pool is left out (rebuilt from the config).
-    """
-    batch = env.batch_size
-
-    def batched(owner, skip=()):
-        return {name: value.clone() for name, value in vars(owner).items()
-                if isinstance(value, torch.Tensor) and value.dim() > 0 and value.shape[0] == batch
-                and name not in skip}
-
-    return {"sim": batched(env.sim, _CONSTANT_SIM_TENSORS), "env": batched(env), "max_steps": env.config.max_steps}
+    """``env.state_dict()``: every per-environment tensor of the env, its simulator and its planner."""
+    return env.state_dict()
 
 
 def load_env_state_dict(env, state: dict) -> None:
     """Restore :func:`env_state_dict` in place (views of the tensors stay valid)."""
-    current = env_state_dict(env)
-    for part in ("sim", "env"):
-        missing = sorted(set(current[part]) - set(state[part]))
-        if missing:
-            raise ValueError(
-                f"checkpoint has no environment tensor {', '.join(map(repr, missing))}: it was written by an "
-                f"older piloc, so the run cannot resume exactly; start a new run (its weights still load)"
-            )
-    for owner, saved in ((env.sim, state["sim"]), (env, state["env"])):
-        for name, value in saved.items():
-            target = getattr(owner, name, None)
-            if not isinstance(target, torch.Tensor) or target.shape != value.shape:
-                raise ValueError(
-                    f"checkpoint environment tensor {name!r} {tuple(value.shape)} does not fit this env "
-                    f"({None if target is None else tuple(target.shape)}); was the world config changed?"
-                )
-            target.copy_(value)
-    env.config.max_steps = state["max_steps"]
+    env.load_state_dict(state)
 
 
 # ============================================================ checkpoints
@@ -363,19 +330,19 @@ def keep_freed_memory() -> None:
 
 
 def default_env_factory(world_cfg: WorldConfig, batch_size: int):
-    """PilocEnv on the dungeon train split."""
-    from piloc.env import PilocEnv
-    from piloc.maps import load_dungeon
+    """The ``piloc`` experiment's environment (dungeon train split) with ``world_cfg``'s world."""
+    from piloc.build import make_env
+    from piloc.config import load_config
 
-    return PilocEnv(world_cfg, load_dungeon("train", world_cfg.map_size), batch_size=batch_size)
+    return make_env(load_config("piloc"), batch_size, split="train", world=world_cfg)
 
 
 def default_validation_env_factory(world_cfg: WorldConfig, batch_size: int):
-    """PilocEnv on the dungeon train split whose environments freeze at their episode's end."""
-    from piloc.env import PilocEnv
-    from piloc.maps import load_dungeon
+    """:func:`default_env_factory` with environments that freeze at their episode's end."""
+    from piloc.build import make_env
+    from piloc.config import load_config
 
-    return PilocEnv(world_cfg, load_dungeon("train", world_cfg.map_size), batch_size=batch_size, autoreset=False)
+    return make_env(load_config("piloc"), batch_size, split="train", world=world_cfg, autoreset=False)
 
 
 def cpu_has_amx() -> bool:
@@ -471,7 +438,10 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
     # resuming rebuilds the same environment; its train and world sections are the ones used here.
     resolved = run_config_yaml(cfg, world)
     if experiment is not None:
-        experiment = OmegaConf.merge(experiment, OmegaConf.create(resolved))
+        from piloc.config import resolve_plugins
+
+        # The record says which plugin (distribution, version) and which options each choice used.
+        experiment = resolve_plugins(OmegaConf.merge(experiment, OmegaConf.create(resolved)))
         resolved = OmegaConf.to_yaml(experiment, resolve=True)
     (run_dir / CONFIG_NAME).write_text(resolved)
     threads_before = torch.get_num_threads()

@@ -11,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-
 from torch import nn
 
 from piloc.train.models import model_from_info

@@ -75,7 +75,8 @@ class Validator:
     Args:
         env: a ``PilocEnv`` on the train split with ``autoreset=False`` and
             ``batch_size == scenarios``.
-        scenarios, seed: how many scenarios, and the seed of their draw.
+        scenarios: how many scenarios.
+        seed: the seed of their draw.
         max_steps: the episode limit (``world.max_steps``, SPEC's 250).
     """
 

@@ -39,10 +39,12 @@ def view_kernels(n: int, radius: int, window: int, block: int, agents: int, pher
     """The two view kernels for one shape, compiled once per process and shape.
 
     Args:
-        n: map side N; radius: local view radius (side S = 2 * radius + 1);
-        window, block: coarse view side in blocks, and block side in cells;
-        agents: U (the critic's views read environment ``k // U``);
-        pheromone_side: the pheromone window side l, 0 for none;
+        n: map side N.
+        radius: local view radius (side S = 2 * radius + 1).
+        window: coarse view side in blocks.
+        block: block side in cells.
+        agents: U (the critic's views read environment ``k // U``).
+        pheromone_side: the pheromone window side l, 0 for none.
         pheromone_scale: P_max.
     """
     key = (n, radius, window, block, agents, pheromone_side, float(pheromone_scale))

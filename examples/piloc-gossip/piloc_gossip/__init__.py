@@ -10,8 +10,8 @@ from piloc.hookspecs import hookimpl
 from piloc.plugin_api import CommStrategy, Registration
 from piloc.sim import hashing
 
-# A purpose code of our own for the hash, so our draws never coincide with piloc's.
-PURPOSE_GOSSIP = 0x6051
+# A purpose of the range piloc sets aside for plugins, so our draws never coincide with piloc's.
+PURPOSE_GOSSIP = hashing.plugin_purpose(0x6051)
 
 
 @dataclass
@@ -29,9 +29,7 @@ class GossipComm(CommStrategy):
 
     def links(self, positions: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
         b, u = positions.shape[:2]
-        delta = (positions[:, :, None, :] - positions[:, None, :, :]).to(torch.float32)
-        in_range = (delta * delta).sum(-1) <= self.comm_range**2
-        in_range &= ~torch.eye(u, dtype=torch.bool, device=positions.device)
+        in_range = self.sim.range_graph(self.comm_range) != 0  # bool [B, U, U], the engine's range graph
         # One draw per sender j, uniform over its in-range receivers.
         seed = self.sim.env_info[:, 1].to(torch.int64) & hashing.MASK32
         episode = self.sim.env_info[:, 2].to(torch.int64)

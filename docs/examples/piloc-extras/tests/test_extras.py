@@ -20,7 +20,7 @@ def test_crowding_costs_the_penalty_once_per_close_teammate():
 def test_the_crowding_term_joins_the_reward_from_a_config():
     config = load_config("piloc", ["rewards.crowding.name=crowding", "rewards.crowding.params.radius=100"])
     env = make_env(config, batch_size=4, split="eval")
-    assert "crowding" in [label for label, *_ in env.reward_fn.terms]
+    assert "crowding" in [label for label, *_ in env.reward.terms]
 
 
 def test_with_the_wall_guard_no_agent_ever_collides():
