@@ -4,9 +4,8 @@ site_description: Batched multi-agent search and rescue worlds for PILOC researc
 # Plain .html files with relative links: the built site also works opened from disk.
 use_directory_urls: false
 docs_dir: docs
-# Not pages: example distributions (pages include their files with pymdownx.snippets) and build hooks.
+# Not pages: the build hooks.
 exclude_docs: |
-  examples/
   hooks/
 strict: true
 
@@ -33,10 +32,6 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
-  - pymdownx.snippets:
-      # Paths in `--8<--` lines are relative to the repository root.
-      base_path: ["."]
-      check_paths: true
 
 hooks:
   # Sphinx roles in docstrings (:class:`...`) become links.
@@ -82,17 +77,24 @@ nav:
   - How-to guides:
       - Configs and ablations: how-to/configs.md
       - Writing plugins: how-to/plugins.md
+      - Using a third-party plugin: how-to/third-party-plugins.md
       - Training on a CPU: how-to/train.md
       - Evaluating and the paper's experiments: how-to/evaluate.md
   - Reference:
       - Plugin hooks: reference/hooks.md
       - API:
-          - piloc.env: reference/api/env.md
-          - piloc.build: reference/api/build.md
+          - piloc.env.batched: reference/api/env.md
+          - piloc.env.build: reference/api/build.md
+          - piloc.env.pettingzoo: reference/api/pettingzoo_env.md
           - piloc.config: reference/api/config.md
-          - piloc.plugin_api: reference/api/plugin_api.md
-          - piloc.hookspecs: reference/api/hookspecs.md
+          - piloc.validation: reference/api/validation.md
+          - piloc.contract.api: reference/api/plugin_api.md
+          - piloc.contract.hookspecs: reference/api/hookspecs.md
+          - piloc.contract.manager: reference/api/contract-manager.md
+          - piloc.contract.checks: reference/api/contract-checks.md
           - piloc.sim.simulator: reference/api/sim-simulator.md
+          - piloc.sim.reward: reference/api/sim-reward.md
+          - piloc.sim.search: reference/api/sim-search.md
           - piloc.sim.config: reference/api/sim-config.md
           - piloc.sim.hashing: reference/api/sim-hashing.md
           - piloc.sim.launch: reference/api/sim-launch.md
@@ -101,6 +103,7 @@ nav:
           - piloc.eval.config: reference/api/eval-config.md
           - piloc.eval.policies: reference/api/eval-policies.md
           - piloc.eval.runner: reference/api/eval-runner.md
+          - piloc.eval.frontier: reference/api/eval-frontier.md
           - piloc.train.config: reference/api/train-config.md
           - piloc.train.models: reference/api/train-models.md
           - piloc.train.egocentric: reference/api/train-egocentric.md
@@ -110,8 +113,7 @@ nav:
           - piloc.train.policy: reference/api/train-policy.md
           - piloc.train.ship: reference/api/train-ship.md
           - piloc.train.quality: reference/api/train-quality.md
-          - piloc.experiments.shipped: reference/api/experiments-shipped.md
-          - piloc.pettingzoo_env: reference/api/pettingzoo_env.md
+          - piloc.studies.shipped: reference/api/studies-shipped.md
   - Explanation:
       - Architecture: explanation/architecture.md
       - The environment contract: explanation/environment.md

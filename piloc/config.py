@@ -34,7 +34,7 @@ from omegaconf.errors import (
     ValidationError,
 )
 
-from piloc import plugin_manager
+from piloc.contract import manager as plugin_manager
 from piloc.eval.config import EvalConfig
 from piloc.sim.config import WorldConfig
 from piloc.train.config import TrainConfig

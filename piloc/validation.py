@@ -116,7 +116,7 @@ def check_fields(instance, section: str) -> None:
     """Check every field of a dataclass instance against its type and its :func:`allowed` rule.
 
     Raises:
-        ConfigError naming ``section.field``, the value and what is allowed.
+        ConfigError: naming ``section.field``, the value and what is allowed.
     """
     for item in dataclasses.fields(instance):
         value = getattr(instance, item.name)

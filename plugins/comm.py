@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import torch
 
-from piloc.hookspecs import hookimpl
-from piloc.plugin_api import BuildContext, CommStrategy, Registration
+from piloc.contract.api import BuildContext, CommStrategy, Registration
+from piloc.contract.hookspecs import hookimpl
 from piloc.sim import hashing
 
 

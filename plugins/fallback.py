@@ -1,11 +1,20 @@
-"""Built-in fallback planners: ``none`` and ``hybrid`` (SPEC "Hybrid decision mechanism")."""
+"""Built-in fallback planners: ``none`` and ``hybrid`` (SPEC "Hybrid decision mechanism").
+
+The hybrid planner is a plugin like any other: it builds on the engine's
+batched search (:mod:`piloc.sim.search`) and reads the simulator's state
+through its :class:`~piloc.contract.api.BuildContext`.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from piloc.hookspecs import hookimpl
-from piloc.plugin_api import Registration
+import numpy as np
+import torch
+
+from piloc.contract.api import FallbackPlanner, Registration
+from piloc.contract.hookspecs import hookimpl
+from piloc.sim.search import ACTION, OUT, TASK_HYBRID, GridSearch
 
 
 @dataclass
@@ -25,12 +34,83 @@ class HybridParams:
 
 
 def _build_hybrid(params: HybridParams, context):
-    from piloc.planning import HybridPlanner
-
     if params.goal_done not in ("seen", "explored"):
         raise ValueError(f"fallback.params.goal_done={params.goal_done!r}; allowed: seen, explored")
     return HybridPlanner(context.sim, window=params.window, max_repeats=params.max_repeats,
                          goal_done=params.goal_done)
+
+
+class HybridPlanner(FallbackPlanner):
+    """SPEC's hybrid decision mechanism, as a :class:`~piloc.contract.api.FallbackPlanner`.
+
+    An agent is *stuck* when its current cell occurs more than
+    ``max_repeats`` times among its last ``window`` positions (its cell now
+    included; right after a reset only the positions of this episode count,
+    so a fresh start is not a repeat). A stuck agent that is not planning
+    chooses a goal on its own obstacle map: the nearest frontier, else the
+    stalest reachable known-free cell (:mod:`piloc.sim.search`). While it has a goal it
+    takes the first action of a shortest path from its current cell, searched
+    anew every step, until the goal is done (:mod:`piloc.sim.search`: reached,
+    known-blocked, unreachable or seen since the plan was made); at that call
+    it hands back, and the policy's action is executed. A stuck agent with
+    no reachable goal keeps the policy's action.
+
+    Args:
+        sim: the simulator whose state is read (never written).
+        window: positions looked back over, 1 to ``history_length``.
+        max_repeats: repeats of the current cell allowed in the window.
+        goal_done: ``"seen"`` (default, SPEC) or ``"explored"``; see
+            :func:`planning_settings`. With "seen" a frontier goal that is in
+            view when chosen (the usual case) is handed back as soon as it is
+            seen again, often after one step; "explored" keeps the plan until
+            the cells beyond the frontier are known.
+
+    Cost per :meth:`override`: one kernel launch; agents neither stuck nor
+    planning cost a few reads of their history.
+    """
+
+    def __init__(self, sim, window: int = 10, max_repeats: int = 3, goal_done: str = "seen"):
+        history = sim.config.history_length
+        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 1 <= window <= history:
+            raise ValueError(
+                f"hybrid planner window={window!r} must be an integer from 1 to world.history_length={history} "
+                f"(the positions the simulator remembers); raise history_length or lower the window"
+            )
+        if isinstance(max_repeats, bool) or not isinstance(max_repeats, (int, np.integer)) or max_repeats < 0:
+            raise ValueError(f"hybrid planner max_repeats={max_repeats!r} must be a non-negative integer")
+        self.window, self.max_repeats = int(window), int(max_repeats)
+        self.search = GridSearch(sim, window=self.window, max_repeats=self.max_repeats, goal_done=goal_done)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Forget the plans of the environments whose episode restarted (uint8 [B])."""
+        self.search.forget(mask)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The planner's plans and search scratch, for exact resume."""
+        return self.search.state_dict()
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.search.load_state_dict(state)
+
+    def override(self, actions: torch.Tensor) -> torch.Tensor:
+        """The actions to execute now.
+
+        Args:
+            actions: int32 [B, U], the policy's choice.
+        Returns:
+            int32 [B, U]: the planner's action for agents following a plan,
+            ``actions`` elsewhere (a new tensor).
+        """
+        self.search.run(TASK_HYBRID, torch.as_tensor(actions, device=self.search.plans.device))
+        return self.search.plans[..., OUT].clone(memory_format=torch.contiguous_format)
+
+    def active(self) -> torch.Tensor:
+        """bool [B, U]: which agents followed the planner at the last :meth:`override`."""
+        return self.search.plans[..., ACTION] >= 0
+
+    def goals(self) -> torch.Tensor:
+        """int32 [B, U, 2]: the goal (row, col) of each planning agent, -1 for the others."""
+        return self.search.goals()
 
 
 @hookimpl

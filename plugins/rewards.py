@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from piloc.hookspecs import hookimpl
-from piloc.plugin_api import FusedTerm, Registration, RewardTerm
+from piloc.contract.api import FusedTerm, Registration, RewardTerm
+from piloc.contract.hookspecs import hookimpl
 
 
 @dataclass

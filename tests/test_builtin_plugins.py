@@ -23,8 +23,8 @@ from piloc_plugins.rewards import (
     TargetFoundParams,
 )
 
-from piloc.build import make_env
 from piloc.config import load_config
+from piloc.env.build import make_env
 from piloc.sim import reward as fused
 from piloc.sim.reference import fused_reward
 
@@ -232,7 +232,7 @@ def test_the_pheromone_ablation_hides_the_window_and_the_field():
 
 
 def test_the_hybrid_fallback_takes_over_stuck_agents_only():
-    from piloc.planning import HybridPlanner
+    from piloc_plugins.fallback import HybridPlanner
 
     env = make_env(load_config("piloc", ["fallback=hybrid"]), batch_size=8, split="eval")
     assert isinstance(env.planner, HybridPlanner)

@@ -4,7 +4,6 @@
 import pytest
 import torch
 
-from piloc.build import make_env
 from piloc.cli import main
 from piloc.config import (
     CONFIG_ROOT,
@@ -14,6 +13,7 @@ from piloc.config import (
     group_choices,
     load_config,
 )
+from piloc.env.build import make_env
 
 PAPER_VARIANTS = ["piloc", "piloc-ph", "piloc-com", "piloc-com-ph"]
 

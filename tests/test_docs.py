@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from piloc import plugin_manager
-from piloc.build import make_env
 from piloc.config import load_config
+from piloc.contract import manager as plugin_manager
+from piloc.env.build import make_env
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
@@ -86,3 +86,42 @@ def test_the_config_how_to_commands_resolve(tmp_path, capsys):
     path.write_text(variant)
     assert main(["config", "show", str(path)]) == 0
     assert "name: component" in capsys.readouterr().out
+
+
+def bash_commands(page: str) -> list[str]:
+    blocks = re.findall(r"```bash\n(.*?)```", (DOCS / page).read_text(), flags=re.S)
+    return [line.strip() for block in blocks for line in block.splitlines()
+            if line.strip() and not line.strip().startswith("#")]
+
+
+def test_the_third_party_plugin_how_to_runs_as_written(tmp_path, monkeypatch, capsys):
+    import shlex
+
+    from piloc.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    commands = bash_commands("how-to/third-party-plugins.md")
+    assert len(commands) == 7
+    for line in commands:
+        if line.startswith("pip install -e examples/piloc-gossip"):
+            # run.sh installed it into this environment already.
+            assert "gossip" in plugin_manager.registry("comm")
+            continue
+        assert line.startswith("piloc "), line
+        assert main(shlex.split(line)[1:]) == 0, line
+    out = capsys.readouterr().out
+    assert "gossip: push gossip" in out, "piloc plugins shows each mechanism's description"
+    assert "comm_range: 6.0" in out and "distribution: piloc-gossip" in out
+    assert (tmp_path / "results" / "gossip-sweep" / "results.md").read_text().count("`comm=gossip`") == 1
+
+
+def test_a_plugin_a_config_needs_but_is_not_installed_is_named_with_its_recorded_source():
+    from piloc.validation import ConfigError
+
+    config = load_config("piloc")
+    config.comm.name = "vanished"
+    config.plugins = {"comm": {"name": "vanished", "plugin": "vanished", "distribution": "piloc-vanished",
+                               "version": "2.0"}}
+    with pytest.raises(ConfigError, match=r"comm: comm plugin 'vanished' is not installed.*"
+                                          r"from piloc-vanished 2.0 .*install that distribution"):
+        make_env(config, batch_size=1, split="eval")

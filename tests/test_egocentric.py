@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
+from piloc.env.build import make_env
 from piloc.maps import generate_rooms
 from piloc.sim.config import WorldConfig
 from piloc.train import features as feat
@@ -243,7 +243,7 @@ def test_the_egocentric_critic_refuses_state_plus_local():
 
 @pytest.mark.parametrize("size", [40, 80])
 def test_the_shipped_policy_trained_on_60x60_maps_plays_other_map_sizes(size):
-    from piloc.experiments.common import POLICY_DIR
+    from piloc.studies.common import POLICY_DIR
     from piloc.train.policy import load_policy
 
     policy = load_policy(POLICY_DIR / "piloc.pt")

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
+from piloc.env.build import make_env
 from piloc.sim.config import WorldConfig
 
 

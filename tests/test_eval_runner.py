@@ -34,7 +34,7 @@ def results(config):
 
 
 def parser():
-    from piloc.eval import cli
+    from piloc.cli import eval as cli
 
     top = argparse.ArgumentParser(prog="piloc")
     cli.add_commands(top.add_subparsers(dest="command"))
@@ -225,7 +225,7 @@ def test_eval_command_rejects_a_stray_positional(tmp_path):
 
 
 def test_render_writes_the_same_episode_the_evaluation_played(config, results, tmp_path):
-    from piloc.eval.cli import record_scenario
+    from piloc.cli.eval import record_scenario
 
     frames, summary = record_scenario(config, make_policy("frontier"), tiny(), scenario=5, scale=2)
     episodes = results[("frontier", "none")].episodes

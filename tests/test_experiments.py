@@ -3,20 +3,18 @@
 import argparse
 import json
 import sys
-import types
 
 import pytest
-import torch
 from PIL import Image
 
-from piloc.experiments.grid import RAY_MISSING, EvalJob, run_grid
+from piloc.studies.grid import RAY_MISSING, EvalJob, run_grid
 
 TINY = ["--quick", "--scenarios", "3", "--max-steps", "12"]
 
 
 def piloc(*argv):
     """Run ``piloc experiment ...`` through the experiment commands' own parser."""
-    from piloc.experiments import cli
+    from piloc.cli import experiment as cli
 
     top = argparse.ArgumentParser(prog="piloc")
     cli.add_commands(top.add_subparsers(dest="command"))
@@ -46,7 +44,7 @@ def test_comparison_on_the_process_pool_writes_table_plots_and_runs(tmp_path):
 
 
 def test_comparison_runs_learned_methods_with_and_without_the_hybrid_and_pools_training_seeds(tmp_path):
-    from piloc.experiments.common import POLICY_DIR
+    from piloc.studies.common import POLICY_DIR
 
     shipped_policy = str(POLICY_DIR / "piloc.pt")
     methods = tmp_path / "methods.yaml"
@@ -71,7 +69,7 @@ def test_comparison_runs_learned_methods_with_and_without_the_hybrid_and_pools_t
 
 
 def test_the_comparison_lists_the_shipped_methods_by_default(tmp_path):
-    from piloc.experiments.comparison import shipped_methods
+    from piloc.studies.comparison import shipped_methods
 
     methods = {method.name: method for method in shipped_methods()}
     assert "PILOC" in methods and methods["PILOC"].checkpoints[0].endswith("piloc.pt")
@@ -97,7 +95,7 @@ def test_ablation_says_not_trained_instead_of_inventing_numbers(tmp_path):
 
 
 def test_scalability_runs_each_team_size(tmp_path, monkeypatch):
-    from piloc.experiments import scalability
+    from piloc.studies import scalability
 
     # Without a shipped policy in sight, only the Frontier reference runs.
     monkeypatch.setattr(scalability, "POLICY_DIR", tmp_path / "no-policies")
@@ -114,7 +112,7 @@ def test_scalability_runs_each_team_size(tmp_path, monkeypatch):
 
 
 def test_scalability_evaluates_the_shipped_policy_at_each_team_size(tmp_path):
-    from piloc.experiments.common import POLICY_DIR
+    from piloc.studies.common import POLICY_DIR
 
     assert (POLICY_DIR / "piloc.pt").is_file()
     out = tmp_path / "scalability"

@@ -27,7 +27,7 @@ from piloc.maps import (
 )
 from piloc.maps.archive import read_archive
 from piloc.maps.dungeon import convert_free_pixels, pixels_to_blocks
-from piloc.maps.render import map_to_rgb, mapset_sheet
+from piloc.pictures.maps import map_to_rgb, mapset_sheet
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SUBSET = {

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
+from piloc.env.pettingzoo import PilocParallelEnv
 from piloc.maps import load_dungeon
-from piloc.pettingzoo_env import PilocParallelEnv
 from piloc.sim.config import WorldConfig
 
 # The default world shape (shared compiled kernels); short episodes so that

@@ -5,17 +5,13 @@ from collections import deque
 import numpy as np
 import pytest
 import torch
+from piloc_plugins.fallback import HybridPlanner
 
-from piloc.build import make_env
 from piloc.config import load_config
-from piloc.planning import (
-    SINCE,
-    FrontierPolicy,
-    GridSearch,
-    HybridPlanner,
-    saturation_age,
-)
+from piloc.env.build import make_env
+from piloc.eval.frontier import FrontierPolicy
 from piloc.sim.config import WorldConfig
+from piloc.sim.search import SINCE, GridSearch, saturation_age
 
 # One small world for every hand-made case, so its kernels compile once.
 SMALL = WorldConfig(map_size=14, n_targets=3, view_radius=2.0)

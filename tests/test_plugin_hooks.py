@@ -13,11 +13,12 @@ import pluggy
 import pytest
 import torch
 
-from piloc import hookspecs, plugin_manager
-from piloc.build import make_env
 from piloc.config import load_config
-from piloc.hookspecs import hookimpl
-from piloc.plugin_api import CommStrategy, PluginError, Registration, RewardTerm
+from piloc.contract import hookspecs
+from piloc.contract import manager as plugin_manager
+from piloc.contract.api import CommStrategy, PluginError, Registration, RewardTerm
+from piloc.contract.hookspecs import hookimpl
+from piloc.env.build import make_env
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "reference" / "hooks.md"
 HOOKS = sorted(name for name in dir(hookspecs) if name.startswith("piloc_"))

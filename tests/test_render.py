@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from piloc import render
-from piloc.build import make_env
 from piloc.config import load_config
+from piloc.env.build import make_env
 from piloc.maps import load_dungeon
+from piloc.pictures import render
 from piloc.sim.config import WorldConfig
 
 SCALE = 4
@@ -112,11 +112,10 @@ def test_save_gif_writes_every_frame(tmp_path):
 
 @pytest.fixture
 def run_command(monkeypatch):
-    """``piloc.cli.main`` with ``piloc.render_cli`` among its command modules."""
+    """``piloc.cli.main``, whose command groups include ``piloc.cli.render``."""
     from piloc import cli
 
-    if "piloc.render_cli" not in cli.COMMAND_MODULES:
-        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("piloc.render_cli",))
+    assert cli.render in cli.COMMAND_GROUPS
     return cli.main
 
 

@@ -6,8 +6,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from piloc.experiments import shipped
-from piloc.experiments.common import POLICY_DIR
+from piloc.studies import shipped
+from piloc.studies.common import POLICY_DIR
 from piloc.train.config import NetworkConfig
 from piloc.train.policy import load_model
 

@@ -7,15 +7,15 @@ import sys
 import numpy as np
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
 from piloc.env import PilocEnv
+from piloc.env.build import make_env
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig
 
 TRAJECTORY_SCRIPT = """
 import hashlib, sys, numpy as np, torch
-from piloc.build import make_env
+from piloc.env.build import make_env
 from piloc.config import load_config
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
 from piloc.env import PilocEnv
+from piloc.env.build import make_env
 from piloc.maps import load_dungeon
 from piloc.sim.config import WorldConfig
-from piloc.sim.launch import PLAIN_LAUNCH_VARIABLE
+from piloc.sim.launch import BOUND_LAUNCH_VARIABLE
 
 
 def launch_env(monkeypatch, plain: bool) -> PilocEnv:
-    monkeypatch.setenv(PLAIN_LAUNCH_VARIABLE, "1" if plain else "0")
+    monkeypatch.setenv(BOUND_LAUNCH_VARIABLE, "0" if plain else "1")
     config = WorldConfig(n_agents=3, n_targets=4, max_steps=25)
     return make_env(load_config("piloc"), 4, world=config, maps=load_dungeon("test").subset(range(20)))
 
@@ -74,7 +74,7 @@ def test_fused_range_step_matches_move_links_sense(monkeypatch):
 def test_the_kernel_tally_matches_the_reference_formula_and_the_torch_cost(monkeypatch):
     """Reward, messages, found targets and episode ends counted by the step kernel equal
     the reference's reward formula on the step's quantities, CommStrategy.cost and the targets."""
-    from piloc.plugin_api import CommStrategy
+    from piloc.contract.api import CommStrategy
     from piloc.sim.reference import fused_reward
 
     fast, slow = launch_env(monkeypatch, plain=False), launch_env(monkeypatch, plain=False)
@@ -148,3 +148,9 @@ def test_a_failing_bound_launch_falls_back_to_the_public_path(monkeypatch):
     _, reward, *_ = env.step(actions)
     _, expected, *_ = reference.step(actions)
     assert not env.sim._step.is_bound and torch.equal(reward, expected)
+
+
+def test_launches_take_the_public_path_unless_bound_launches_are_asked_for(monkeypatch):
+    monkeypatch.delenv(BOUND_LAUNCH_VARIABLE, raising=False)
+    env = make_env(load_config("piloc"), 2, world=WorldConfig(), maps=load_dungeon("test").subset(range(5)))
+    assert not env.sim._step.is_bound and not env.sim._reset.is_bound

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
 from piloc.env import PilocEnv, seeds_for
+from piloc.env.build import make_env
 from piloc.maps import load_dungeon
 from piloc.maps.procedural import generate_rooms
 from piloc.sim.config import WorldConfig

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
+from piloc.env.build import make_env
 from piloc.sim.config import WorldConfig
 from piloc.train import mappo
 from piloc.train.config import (
@@ -239,7 +239,7 @@ def test_the_network_works_without_a_pheromone_observation_and_leaves_inputs_unt
 
 
 def test_config_overrides_are_checked():
-    from piloc.train.cli import load_run_config
+    from piloc.cli.train import load_run_config
 
     train_cfg, world_cfg = load_run_config(["train.num_envs=8", "world.n_agents=3", "train.network.egocentric.hidden=16"])
     assert (train_cfg.num_envs, world_cfg.n_agents, train_cfg.network.egocentric.hidden) == (8, 3, 16)

@@ -4,8 +4,8 @@ A tutorial page (``docs/tutorials/NN-*.md``) is run top to bottom in a fresh
 temporary folder, the way a reader works through it:
 
 * a fenced block with ``title="PATH"`` is a file the reader creates: it is
-  written to ``PATH`` (``--8<-- "FILE"`` lines are expanded from the
-  repository, as pymdownx.snippets does for the site);
+  written to ``PATH`` exactly as the page shows it (pages hold their code
+  inline, so the page source on a code host shows it too);
 * a ``python`` block runs, all of a page's blocks in one namespace, in order;
 * a ``bash`` block runs line by line: ``piloc ...`` through
   ``piloc.cli.main`` in this process (the exit status must be 0), ``pytest
@@ -34,8 +34,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from piloc import plugin_manager
 from piloc.cli import main
+from piloc.contract import manager as plugin_manager
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -43,7 +43,6 @@ TUTORIALS = sorted((DOCS / "tutorials").glob("[0-9][0-9]-*.md"))
 
 FENCE = re.compile(r"^```(?P<lang>[\w-]*)(?P<attrs>[^\n]*)\n(?P<body>.*?)^```[ \t]*$", re.M | re.S)
 TITLE = re.compile(r'title="(?P<path>[^"]+)"')
-SNIPPET = re.compile(r'^--8<-- "(?P<path>[^"]+)"[ \t]*$', re.M)
 
 # Lines a reader runs that this test does not (by how they start), and why.
 SKIPPED = {
@@ -72,13 +71,6 @@ def blocks(page: Path) -> list[tuple[str, str, str]]:
     fences = len(re.findall(r"^[ \t]*```", text, flags=re.M))
     assert fences == 2 * len(found), f"{page.name}: a code fence is indented or unclosed; keep fences at column 0"
     return found
-
-
-def expand_snippets(body: str) -> str:
-    def include(match: re.Match) -> str:
-        return (ROOT / match["path"]).read_text().rstrip("\n")
-
-    return SNIPPET.sub(include, body)
 
 
 def commands(body: str) -> list[str]:
@@ -180,7 +172,7 @@ def reader(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["piloc"])
     installs = Installs(tmp_path / "site")
     threads = torch.get_num_threads()
-    # One torch thread, as the experiment workers use (piloc.experiments.grid): the tutorials' batches
+    # One torch thread, as the experiment workers use (piloc.studies.grid): the tutorials' batches
     # are tiny, and on a shared machine a second thread only contends with other work.
     torch.set_num_threads(1)
     yield workdir, installs
@@ -204,7 +196,7 @@ def test_the_tutorial_runs_as_written(page, reader):
         if title:
             path = workdir / title["path"]
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(expand_snippets(body))
+            path.write_text(body)
         elif language == "python":
             exec(compile(body, f"{page.relative_to(ROOT)} block {index}", "exec"), namespace)
             ran += 1
@@ -235,3 +227,9 @@ def test_the_site_builds_offline_in_strict_mode(tmp_path):
     for tutorial in TUTORIALS:
         assert (site / "tutorials" / f"{tutorial.stem}.html").exists()
     assert (site / "reference" / "api" / "env.html").exists()
+
+
+@pytest.mark.parametrize("page", TUTORIALS, ids=lambda page: page.name)
+def test_a_tutorial_shows_its_code_inline(page):
+    text = page.read_text()
+    assert "--8<--" not in text, f"{page.name} includes a file: put its code on the page"

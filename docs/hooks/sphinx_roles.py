@@ -1,7 +1,7 @@
 """MkDocs hook: turn the Sphinx roles in piloc's docstrings into cross-references.
 
-The docstrings say :class:`~piloc.plugin_api.CommStrategy` (Sphinx style);
-Markdown renders that as ``:class:<code>~piloc.plugin_api.CommStrategy</code>``.
+The docstrings say :class:`~piloc.contract.api.CommStrategy` (Sphinx style);
+Markdown renders that as ``:class:<code>~piloc.contract.api.CommStrategy</code>``.
 This rewrites it into an optional autorefs reference: a link where the
 object is documented on the site, plain code where it is not, and never a
 warning. A leading ``~`` shows only the last part of the name, as in Sphinx.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def build_variant(name: str, world, maps, batch: int):
-    """A :class:`PilocEnv` for benchmark variant ``name``, built by :func:`piloc.build.make_env`.
+    """A :class:`PilocEnv` for benchmark variant ``name``, built by :func:`piloc.env.build.make_env`.
 
     ``bare``: the ``piloc`` experiment without a fallback planner (range comm
     and the paper's reward terms, which the step kernel computes); every
@@ -15,8 +15,8 @@ def build_variant(name: str, world, maps, batch: int):
     ``plugins-no-planner``: the same as ``bare`` (kept so older tables can
     be rerun with their variant names).
     """
-    from piloc.build import make_env
     from piloc.config import load_config
+    from piloc.env.build import make_env
 
     fallbacks = {"bare": "none", "plugins": "hybrid", "plugins-no-planner": "none"}
     if name not in fallbacks:

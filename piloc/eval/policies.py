@@ -71,7 +71,7 @@ class RandomPolicy:
 
 
 class FrontierBaseline:
-    """The Frontier baseline (:class:`piloc.planning.FrontierPolicy`) behind the :class:`Policy` protocol.
+    """The Frontier baseline (:class:`piloc.eval.frontier.FrontierPolicy`) behind the :class:`Policy` protocol.
 
     The planner reads the simulator's state, not the observation; it is
     built for the env on the first :meth:`reset` (and rebuilt for a new env).
@@ -86,7 +86,7 @@ class FrontierBaseline:
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if env is not self._env:
-            from piloc.planning import FrontierPolicy
+            from piloc.eval.frontier import FrontierPolicy
 
             self._env, self._planner = env, FrontierPolicy(env.sim, **self.options)
         self._planner.reset(mask)

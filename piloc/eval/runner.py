@@ -195,8 +195,8 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     Returns:
         an :class:`EvalResult` with episodes in scenario order.
     """
-    from piloc.build import load_maps, make_env
     from piloc.config import resolve_plugins
+    from piloc.env.build import load_maps, make_env
     from piloc.eval.config import eval_config
 
     started = time.perf_counter()

@@ -56,7 +56,29 @@ def start_taichi(backend: str = "cpu", threads: int | None = None) -> str:
     return _device_for(backend)
 
 
+def taichi_started() -> bool:
+    """Whether :func:`start_taichi` has run in this process."""
+    return _started is not None
+
+
 def _device_for(backend: str) -> str:
     # Taichi's CUDA backend shares memory with torch's CUDA tensors; Vulkan
     # copies host tensors in and out at each launch.
     return "cuda" if backend == "cuda" and torch.cuda.is_available() else "cpu"
+
+
+#: Every compiled Taichi kernel set of this process: (what, shape key) -> kernels.
+_COMPILED: dict = {}
+
+
+def compiled(what: str, key: tuple, build):
+    """The kernels ``build()`` makes for ``(what, key)``, built once per process.
+
+    The one cache of compiled kernels: the simulator's step kernels, the
+    engine's search and the egocentric model's view kernels all come
+    through here, each keyed by the compile-time constants they bake in.
+    """
+    cache_key = (what, key)
+    if cache_key not in _COMPILED:
+        _COMPILED[cache_key] = build()
+    return _COMPILED[cache_key]

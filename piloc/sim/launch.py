@@ -11,7 +11,11 @@ every argument's address directly, as Taichi's own path does.
 
 This uses three of Taichi's internal objects (the kernel, its launch
 context and the program's compile-and-launch calls), as they are in
-taichi 1.7.4, so it is guarded three ways:
+taichi 1.7.4. It is **off by default**: in test runs that compile many
+world shapes in one process it crashed the process (a segmentation fault
+inside Taichi's launch) three times in about twenty runs, and a crash cannot
+be caught and fallen back from; in single-shape training runs it never
+did. ``PILOC_BOUND_LAUNCH=1`` turns it on, guarded three ways:
 
 * it binds only under exactly that Taichi version (:data:`BOUND_TAICHI_VERSION`);
 * before the first binding in a process it checks itself: a small probe
@@ -20,10 +24,11 @@ taichi 1.7.4, so it is guarded three ways:
 * any error of a bound launch switches that kernel to the public path for
   good, with a warning, and the launch is made there.
 
-Where it does not bind (another version, a failed probe, a backend that
-copies arrays in and out at each launch, or ``PILOC_PLAIN_LAUNCH=1``) the
-public call path runs, and results never depend on which path ran
-(``tests/test_sim_launch.py``). Tensors bound at fixed positions must keep
+Where it does not bind (the default, another version, a failed probe, a
+backend that copies arrays in and out at each launch) the public call path
+runs, and results never depend on which path ran (``tests/test_sim_launch.py``).
+The public path costs about half a millisecond more per launch (one or two
+per step): a few percent of a step at B = 1024, about 1% of training. Tensors bound at fixed positions must keep
 their storage: the simulator exposes them as read-only attributes.
 """
 
@@ -37,7 +42,8 @@ from typing import Sequence
 
 import torch
 
-PLAIN_LAUNCH_VARIABLE = "PILOC_PLAIN_LAUNCH"
+#: Set to "1" to use bound launches (see the module doc for why they are off by default).
+BOUND_LAUNCH_VARIABLE = "PILOC_BOUND_LAUNCH"
 #: The Taichi version whose internals the bound launch was written for.
 BOUND_TAICHI_VERSION = (1, 7, 4)
 
@@ -60,7 +66,7 @@ class BoundKernel:
         self._args = list(args)
         self._varying = tuple(varying)
         self._samples = {i: _signature(self._args[i]) for i in self._varying}
-        plain = os.environ.get(PLAIN_LAUNCH_VARIABLE) == "1" or not bound_path_works()
+        plain = os.environ.get(BOUND_LAUNCH_VARIABLE) != "1" or not bound_path_works()
         self._bound = None if plain else _bind(kernel, self._args, self._varying)
         #: Wall time spent in calls, in seconds (launch and, on the CPU, where
         #: launches return when the kernel is done, its execution).

@@ -78,7 +78,7 @@ def pack(terms: list[tuple[str, float, FusedTerm]]) -> np.ndarray:
     """float32 [:data:`COEFFICIENTS`]: the kernel's vector for ``(label, weight, term)`` triples.
 
     Raises:
-        ValueError naming both labels when one kind is listed twice (give it one weight instead).
+        ValueError: naming both labels when one kind is listed twice (give it one weight instead).
     """
     packed = np.zeros(COEFFICIENTS, np.float32)
     seen: dict[str, str] = {}

@@ -15,7 +15,7 @@ import torch
 
 from piloc.sim import kernels as K
 from piloc.sim import reward as R
-from piloc.sim.backend import start_taichi
+from piloc.sim.backend import compiled, start_taichi
 from piloc.sim.config import WorldConfig
 from piloc.sim.launch import BoundKernel
 from piloc.sim.los import sight_masks, sight_table
@@ -117,14 +117,13 @@ def compiled_kernels(config: WorldConfig):
     """The kernels for ``config``'s shape, built once per process and shape."""
     key = tuple((f.name, getattr(config, f.name)) for f in dataclasses.fields(config)
                 if f.name not in _NOT_COMPILED_IN)
-    if key not in _KERNELS:
+
+    def build():
         sight, sight_index = pack_sight(config.view_radius)
-        _KERNELS[key] = K.build_kernels(config, sight, sight_index, mark_code_table(config),
-                                        sight_masks(float(config.view_radius)))
-    return _KERNELS[key]
+        return K.build_kernels(config, sight, sight_index, mark_code_table(config),
+                               sight_masks(float(config.view_radius)))
 
-
-_KERNELS: dict = {}
+    return compiled("simulator", key, build)
 
 
 class Simulator:

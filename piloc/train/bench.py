@@ -228,7 +228,7 @@ def main(argv=None) -> int:
         # At least one warmup update: the first one compiles kernels and allocates buffers.
         if getattr(args, name) < 1:
             parser.error(f"--{name}={getattr(args, name)} must be at least 1")
-    from piloc.train.cli import load_run_config
+    from piloc.cli.train import load_run_config
 
     train_cfg, world_cfg = load_run_config(args.overrides)
     runs = [run_benchmark(train_cfg, world_cfg, args.updates, args.warmup) for _ in range(args.repeats)]

@@ -331,16 +331,16 @@ def keep_freed_memory() -> None:
 
 def default_env_factory(world_cfg: WorldConfig, batch_size: int):
     """The ``piloc`` experiment's environment (dungeon train split) with ``world_cfg``'s world."""
-    from piloc.build import make_env
     from piloc.config import load_config
+    from piloc.env.build import make_env
 
     return make_env(load_config("piloc"), batch_size, split="train", world=world_cfg)
 
 
 def default_validation_env_factory(world_cfg: WorldConfig, batch_size: int):
     """:func:`default_env_factory` with environments that freeze at their episode's end."""
-    from piloc.build import make_env
     from piloc.config import load_config
+    from piloc.env.build import make_env
 
     return make_env(load_config("piloc"), batch_size, split="train", world=world_cfg, autoreset=False)
 
@@ -459,8 +459,8 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
 
 def _with_observers(on_update, run_dir: Path, experiment):
     """``on_update`` extended with the ``on_training_log`` of every plugin observer (``piloc_observers``)."""
-    from piloc.plugin_api import PluginError, TrainContext
-    from piloc.plugin_manager import call_each
+    from piloc.contract.api import PluginError, TrainContext
+    from piloc.contract.manager import call_each
 
     context = TrainContext(run_dir=str(run_dir), config=experiment)
     observers = [(plugin, observer) for plugin, found in call_each("piloc_observers", context=context)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from piloc.train.curve import read_metrics
+from piloc.pictures.curves import read_metrics
 
 LEVELS = (0.90, 0.95)
 
@@ -44,8 +44,8 @@ def best_validation(metrics: dict) -> tuple[float, float, float]:
 
 def frontier_on_validation(run_dir: Path) -> float:
     """Frontier's SR on a run's validation scenarios (its experiment's world, the train split)."""
-    from piloc.build import make_env
     from piloc.config import load_config
+    from piloc.env.build import make_env
     from piloc.eval.policies import FrontierBaseline
     from piloc.train.validation import Validator
 

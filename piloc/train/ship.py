@@ -2,7 +2,7 @@
 
 ``piloc ship-policy RUN_DIR --name NAME`` writes into the policies folder
 (default: the package's ``piloc/policies``, which the experiment commands
-read by name, :mod:`piloc.experiments.shipped`):
+read by name, :mod:`piloc.studies.shipped`):
 
 * ``NAME.pt``: the actor of the run's best policy by validation
   (``policy-best.pt``; ``--last`` takes ``policy.pt``), actor-only;
@@ -18,8 +18,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from piloc.experiments.common import POLICY_DIR
-from piloc.train.curve import plot_training_curve
+from piloc.pictures.curves import plot_training_curve
+from piloc.studies.common import POLICY_DIR
 from piloc.train.policy import export_policy
 
 

@@ -27,7 +27,6 @@ from piloc.sim.backend import start_taichi
 from piloc.sim.kernels import CODE_FREE, CODE_OBSTACLE
 
 MARK_CODE_MAX = 250
-_KERNELS: dict = {}
 
 u8s = ti.types.ndarray(dtype=ti.u8, ndim=1)
 i32s2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
@@ -47,14 +46,12 @@ def view_kernels(n: int, radius: int, window: int, block: int, agents: int, pher
         pheromone_side: the pheromone window side l, 0 for none.
         pheromone_scale: P_max.
     """
-    key = (n, radius, window, block, agents, pheromone_side, float(pheromone_scale))
-    if key not in _KERNELS:
-        from piloc.sim import backend
+    from piloc.sim import backend
 
-        if backend._started is None:  # a model used without a simulator (tests, tools)
-            start_taichi("cpu")
-        _KERNELS[key] = _build(*key)
-    return _KERNELS[key]
+    key = (n, radius, window, block, agents, pheromone_side, float(pheromone_scale))
+    if not backend.taichi_started():  # a model used without a simulator (tests, tools)
+        start_taichi("cpu")
+    return backend.compiled("egocentric views", key, lambda: _build(*key))
 
 
 def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_side: int, pheromone_scale: float):

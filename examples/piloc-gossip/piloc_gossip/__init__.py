@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
-from piloc.hookspecs import hookimpl
-from piloc.plugin_api import CommStrategy, Registration
+from piloc.contract.api import CommStrategy, Registration
+from piloc.contract.hookspecs import hookimpl
 from piloc.sim import hashing
 
 # A purpose of the range piloc sets aside for plugins, so our draws never coincide with piloc's.

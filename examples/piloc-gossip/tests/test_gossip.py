@@ -2,9 +2,9 @@
 
 import torch
 
-from piloc.build import make_env
 from piloc.config import load_config
-from piloc.plugin_manager import describe_plugins, registry
+from piloc.contract.manager import describe_plugins, registry
+from piloc.env.build import make_env
 
 
 def test_gossip_is_found_through_its_entry_point():

@@ -1,1 +1,0 @@
-"""A crowding reward term (``rewards``) and a wall-guard fallback planner (``planners``)."""

@@ -1,0 +1,5 @@
+"""``python -m piloc.cli``: the same as the ``piloc`` command."""
+
+from piloc.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,25 @@
+"""``piloc experiment comparison|ablation|scalability|comm-sweep``: the paper's experiments and a comm sweep.
+
+Each writes a results folder (``results.md`` with the paper's numbers
+beside ours, ``results.json``, PNG plots, and every run under ``runs/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from piloc.studies import ablation, comm_sweep, comparison, scalability
+
+#: Study modules, each with ``add_command(subparsers)``, in help order.
+EXPERIMENTS = (comparison, ablation, scalability, comm_sweep)
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``piloc experiment ...`` to the top-level ``subparsers``."""
+    parser = subparsers.add_parser("experiment", help="run a paper experiment (comparison, ablation, scalability) "
+                                                      "or the comm sweep; writes results.md and plots",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    experiments = parser.add_subparsers(dest="experiment_name", metavar="EXPERIMENT")
+    experiments.required = True
+    for study in EXPERIMENTS:
+        study.add_command(experiments)

@@ -1,0 +1,114 @@
+"""Building environments from experiment configs: maps, plugins and their checks.
+
+This is where a config's plugin names become objects: the simulator, the
+comm strategy, the reward terms (with their weights) and the fallback
+planner, each looked up in the plugin registry and built once, then handed
+to :class:`~piloc.env.PilocEnv`. Their batched methods run in the step
+loop, where every output is checked (:mod:`piloc.contract.checks`) and a
+plugin that raises is reported by name.
+"""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig
+
+from piloc.config import ConfigError, with_fallback, world_config
+from piloc.contract import manager as plugin_manager
+from piloc.contract.api import BuildContext, CommStrategy, PluginError, RewardTerm
+from piloc.env import PilocEnv, RewardSum
+from piloc.sim.config import WorldConfig
+from piloc.sim.simulator import Simulator
+
+
+def load_maps(config: DictConfig, split: str):
+    """The :class:`~piloc.maps.MapSet` an experiment uses for ``split`` ("train" or "eval")."""
+    from piloc import maps as map_sources
+
+    source = config.maps.source
+    size = config.world.map_size
+    if source == "dungeon":
+        name = config.maps.train_split if split == "train" else config.maps.eval_split
+        return map_sources.load_dungeon(name, size)
+    if source == "rooms":
+        # Evaluation maps come from the next seed, so they are never the training maps.
+        seed = config.maps.seed + (0 if split == "train" else 1)
+        return map_sources.generate_rooms(config.maps.count, size=size, seed=seed)
+    if source == "movingai":
+        if not config.maps.path:
+            raise ValueError("maps.path must name a .map file or folder when maps.source=movingai")
+        return map_sources.load_movingai(config.maps.path, size=size)
+    raise ValueError(f"maps.source={source!r} is not known; allowed: dungeon, rooms, movingai")
+
+
+def require_installed(config: DictConfig, kind: str, name: str, where: str) -> None:
+    """Raise ConfigError when the plugin ``name`` that ``config`` needs at ``where`` is not installed,
+    saying which distribution the config's ``plugins`` record says it came from."""
+    try:
+        plugin_manager.lookup(kind, name)
+    except ValueError as error:
+        record = config.get("plugins") or {}
+        entry = record.get("rewards", {}).get(where.split(".", 1)[-1]) if kind == "reward" else record.get(kind)
+        source = ""
+        if entry and entry.get("name") == name:
+            source = (f" The config was made with it from {entry.get('distribution')} {entry.get('version')} "
+                      f"(plugin {entry.get('plugin')!r}): install that distribution.")
+        raise ConfigError(f"{where}: {kind} plugin {name!r} is not installed. {error}.{source}") from error
+
+
+def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autoreset: bool = True,
+             fallback: str | None = None, maps=None, world: WorldConfig | None = None, threads: int | None = None,
+             backend: str = "cpu") -> PilocEnv:
+    """The one way to build a :class:`PilocEnv`: an experiment config's world, maps and plugins.
+
+    Args:
+        config: an experiment config from :func:`piloc.config.load_config`.
+        batch_size: ``B``.
+        split: "train" or "eval", which of the config's map splits to use.
+        autoreset: see :class:`PilocEnv`.
+        fallback: override the config's fallback planner by name ("none", "hybrid", ...),
+            exactly as the override ``fallback=NAME`` would (:func:`piloc.config.with_fallback`).
+        maps: use these maps (a ``MapSet`` or bool [M, N, N]) instead of the config's.
+        world: use these world settings instead of the config's ``world`` section.
+        threads: Taichi CPU threads (results do not depend on it).
+        backend: Taichi backend, "cpu", "cuda" or "vulkan".
+    """
+    plugin_manager.require_healthy()
+    world = world.validate() if world is not None else world_config(config)
+    map_set = maps if maps is not None else load_maps(config, split)
+    grids, names = (map_set.grids, map_set.names) if hasattr(map_set, "grids") else (map_set, None)
+    sim = Simulator(world, grids, batch_size, backend=backend, threads=threads, map_names=names)
+    context = BuildContext(world=world, batch_size=sim.batch_size, device=sim.device, sim=sim)
+
+    comm_name = config.comm.name
+    require_installed(config, "comm", comm_name, "comm")
+    comm_plugin = plugin_manager.lookup("comm", comm_name).plugin
+    comm = plugin_manager.build("comm", comm_name, config.comm.params, context)
+    if not isinstance(comm, CommStrategy):
+        raise PluginError(f"comm strategy {comm_name!r} (plugin {comm_plugin!r}) was built as "
+                          f"{type(comm).__name__}; its builder must return a piloc.contract.api.CommStrategy")
+    comm.bind(context)
+    names_by_role = {"comm strategy": f"{comm_name} ({comm_plugin})"}
+
+    terms = []
+    for label, choice in config.rewards.items():
+        require_installed(config, "reward", choice.name, f"rewards.{label}")
+        provided = plugin_manager.lookup("reward", choice.name)
+        term = plugin_manager.build("reward", choice.name, choice.params, context)
+        if not isinstance(term, RewardTerm):
+            raise PluginError(f"reward term {choice.name!r} (plugin {provided.plugin!r}) was built as "
+                              f"{type(term).__name__}; its builder must return a piloc.contract.api.RewardTerm")
+        terms.append((str(label), provided.plugin, float(choice.weight), term))
+    try:
+        reward = RewardSum(terms, sim.batch_size, world.n_agents)
+    except ValueError as error:
+        raise ConfigError(f"rewards: {error}") from error
+
+    choice = with_fallback(config, fallback).fallback
+    require_installed(config, "fallback", choice.name, "fallback")
+    planner = plugin_manager.build("fallback", choice.name, choice.params, context)
+    names_by_role["fallback planner"] = f"{choice.name} ({plugin_manager.lookup('fallback', choice.name).plugin})"
+
+    observers = [observer for _, found in plugin_manager.call_each("piloc_observers", context=context)
+                 for observer in (found or [])]
+    return PilocEnv(sim, comm=comm, reward=reward, planner=planner, observers=observers, autoreset=autoreset,
+                    plugin_names=names_by_role)

@@ -1,0 +1,257 @@
+"""One PILOC world behind PettingZoo's ``ParallelEnv`` API.
+
+:class:`PilocParallelEnv` wraps a :class:`piloc.env.PilocEnv` with
+``batch_size=1`` and ``autoreset=False``. Use it to plug PILOC into
+PettingZoo tooling; train with the batched env, which is many times faster.
+
+With ``U`` agents, map side ``N``, window side ``l`` and ``P_max`` the
+pheromone ceiling:
+
+* agents: ``"agent_0"`` .. ``"agent_{U-1}"``; all of them act every step
+  and all leave ``self.agents`` together when the episode ends.
+* observation per agent, a ``dict`` of numpy copies (safe to keep):
+    - ``grid`` uint8 [3, N, N]: obstacle map, exploration map, position
+      trail (codes in ``piloc.env``).
+    - ``pheromone`` float32 [l, l]: the pheromone window, in ``[0, P_max]``
+      (the field is clipped at ``P_max`` before it evaporates); absent when
+      ``world.pheromone_observation`` is False.
+* action per agent: an integer in 0..3 (left, up, right, down).
+* reward per agent: a Python float; terminations and truncations: bools,
+  the same for every agent (all targets found / step limit reached).
+* ``state()``: uint8 [4, N, N], the global state for a centralised critic.
+
+Seeding: ``reset(seed=s)`` starts a seed sequence ``s``; its episode ``k``
+(``k = 0`` for that reset, then one more per ``reset(seed=None)``) is played
+with the per-environment seed ``hashing.env_seed(s, k)``, the seed that
+environment ``k`` of ``PilocEnv.reset(seed=s)`` gets. So identical seeds give
+identical trajectories, and a fresh env behaves as if reset with ``seed=0``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from piloc.env import PilocEnv
+from piloc.sim import hashing
+from piloc.sim.config import WorldConfig
+
+ACTION_NAMES = ("left", "up", "right", "down")
+RENDER_MODES = ("rgb_array",)
+
+
+def episode_seed(root: int, episode: int) -> int:
+    """uint32 per-environment seed of episode ``episode`` of seed sequence ``root``."""
+    return hashing.env_seed(root, episode)
+
+
+class PilocParallelEnv(ParallelEnv):
+    """One PILOC environment as a PettingZoo parallel env.
+
+    Args:
+        config: world settings (``WorldConfig``; default: the experiment's),
+            or an experiment config (a name such as ``"piloc-ph"``, a YAML
+            path, or a loaded ``DictConfig``).
+        maps: bool-like [M, N, N] pool of free cells, or a ``MapSet``;
+            default: the experiment's training split.
+        render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns
+            uint8 [H, W, 3], see ``piloc.pictures.render.frame``).
+        render_scale: pixels per cell of rendered frames.
+        experiment: the experiment config whose plugins (comm strategy, reward
+            terms, fallback planner) the environment uses, when ``config`` is
+            world settings; default ``"piloc"``.
+        build_options: passed to :func:`piloc.env.build.make_env` (``split``,
+            ``fallback``, ``backend``, ``threads``), except ``batch_size``
+            and ``autoreset``, which this wrapper fixes at 1 and False.
+    """
+
+    metadata = {"name": "piloc_v0", "render_modes": list(RENDER_MODES)}
+
+    def __init__(self, config=None, maps=None, render_mode: str | None = None, *, render_scale: int = 8,
+                 experiment="piloc", **build_options):
+        from piloc.config import load_config
+        from piloc.env.build import make_env
+
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None or 'rgb_array'")
+        self.render_mode = render_mode
+        self.render_scale = render_scale
+        fixed = sorted({"batch_size", "autoreset"} & build_options.keys())
+        if fixed:
+            raise ValueError(f"{', '.join(fixed)} cannot be set: PilocParallelEnv is one environment "
+                             "without auto-reset; use piloc.env.build.make_env for batches")
+        world = config if isinstance(config, WorldConfig) else None
+        if world is None and config is not None:
+            experiment = config
+        experiment = load_config(experiment) if isinstance(experiment, str) else experiment
+        self.piloc_env: PilocEnv = make_env(experiment, 1, autoreset=False, maps=maps, world=world,
+                                            **build_options)
+        self.config = config = self.piloc_env.config
+        n, side = config.map_size, config.window
+        self.possible_agents = [f"agent_{i}" for i in range(config.n_agents)]
+        self.agents: list[str] = []
+        self._agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        # The "-ph" ablation (world.pheromone_observation=False) drops the window.
+        self._observation_keys = [key for key in ("grid", "pheromone") if key in self.piloc_env.observation]
+        boxes = {
+            "grid": lambda: spaces.Box(0, 255, (3, n, n), np.uint8),
+            "pheromone": lambda: spaces.Box(0.0, float(config.pheromone_max), (side, side), np.float32),
+        }
+        # One space object per agent, built once: PettingZoo requires the same
+        # object on every call, so that seeding a space sticks.
+        self.observation_spaces = {
+            agent: spaces.Dict({key: boxes[key]() for key in self._observation_keys})
+            for agent in self.possible_agents
+        }
+        self.action_spaces = {agent: spaces.Discrete(len(ACTION_NAMES)) for agent in self.possible_agents}
+        self.state_space = spaces.Box(0, 255, (4, n, n), np.uint8)
+        self._seed_root = 0
+        self._episode = -1  # the next reset(seed=None) plays episode 0 of seed sequence 0
+        self._started = False
+
+    # ------------------------------------------------------------- spaces
+    def observation_space(self, agent: str) -> spaces.Dict:
+        return self.observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self.action_spaces[self._check_agent(agent)]
+
+    # ---------------------------------------------------------------- API
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode.
+
+        Args:
+            seed: a non-negative int starts seed sequence ``seed``; ``None``
+                plays the next episode of the current sequence.
+            options: ``{"map_id": k}`` plays map ``k`` of the pool this
+                episode (default: drawn from the seed). Other keys are ignored.
+        Returns:
+            ``(observations, infos)``, dicts keyed by agent.
+        """
+        if seed is None:
+            root, episode = self._seed_root, self._episode + 1
+        elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+            raise ValueError(f"seed={seed!r} is not allowed; give an int in 0..2**64-1 or None")
+        else:
+            root, episode = int(seed), 0
+        map_ids = None
+        map_id = (options or {}).get("map_id")
+        if map_id is not None:
+            pool = self.piloc_env.sim.n_maps
+            if isinstance(map_id, bool) or not isinstance(map_id, (int, np.integer)) or not 0 <= map_id < pool:
+                raise ValueError(f"options['map_id']={map_id!r} is not allowed; give an int in 0..{pool - 1}")
+            map_ids = [int(map_id)]
+        self._seed_root, self._episode = root, episode
+        self.piloc_env.reset(seed=[episode_seed(root, episode)], map_ids=map_ids)
+        self._started = True
+        self.agents = list(self.possible_agents)
+        found = int(self.piloc_env.sim.targets_found[0])
+        infos = {agent: {"targets_found": found} for agent in self.agents}
+        return self._observations(), infos
+
+    def step(self, actions: dict[str, Any]):
+        """Move every live agent one step.
+
+        Args:
+            actions: one action (int in 0..3) per agent in ``self.agents``.
+        Returns:
+            ``(observations, rewards, terminations, truncations, infos)``,
+            dicts keyed by the agents that acted. When the episode ends,
+            ``self.agents`` becomes empty and each info also holds
+            ``episode_return`` (float) and ``episode_length`` (int); with a
+            fallback planner, ``fallback`` (bool) says it drove the agent.
+        Raises:
+            RuntimeError: before ``reset()`` or after the episode ended.
+            ValueError: naming the agent whose action is missing, unknown
+                or not an integer in 0..3.
+        """
+        if not self.agents:
+            state = "the episode has ended" if self._started else "the env has not been reset"
+            raise RuntimeError(f"step() called but {state}; call reset() first")
+        batch_actions = self._check_actions(actions)
+        _, reward, terminated, truncated, info = self.piloc_env.step(batch_actions)
+        acting = self.agents
+        done_terminated, done_truncated = bool(terminated[0]), bool(truncated[0])
+        rewards = {agent: float(reward[0, i]) for i, agent in enumerate(acting)}
+        terminations = dict.fromkeys(acting, done_terminated)
+        truncations = dict.fromkeys(acting, done_truncated)
+        found = int(info["targets_found"][0])
+        infos = {agent: {"targets_found": found} for agent in acting}
+        if "fallback" in info:
+            for i, agent in enumerate(acting):
+                infos[agent]["fallback"] = bool(info["fallback"][0, i])
+        if "final" in info:
+            final = info["final"]
+            length = int(final["episode_length"][0])
+            for i, agent in enumerate(acting):
+                infos[agent]["episode_return"] = float(final["episode_return"][0, i])
+                infos[agent]["episode_length"] = length
+        observations = self._observations()
+        if done_terminated or done_truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """uint8 [4, N, N] copy of the global state (see ``piloc.env``)."""
+        self._check_started("state()")
+        return self.piloc_env.observation["state"][0].cpu().numpy().copy()
+
+    def render(self) -> np.ndarray | None:
+        """uint8 [H, W, 3] frame of the world in ``"rgb_array"`` mode; ``None`` without a render mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() was called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        self._check_started("render()")
+        from piloc.pictures.render import frame
+
+        return frame(self.piloc_env, 0, scale=self.render_scale)
+
+    def close(self) -> None:
+        pass
+
+    # ------------------------------------------------------------ helpers
+    def _check_agent(self, agent: str) -> str:
+        if agent not in self._agent_index:
+            raise ValueError(f"unknown agent {agent!r}; this env has {', '.join(self.possible_agents)}")
+        return agent
+
+    def _check_started(self, what: str) -> None:
+        if not self._started:
+            raise RuntimeError(f"{what} called before reset(); call reset() first")
+
+    def _check_actions(self, actions: dict[str, Any]) -> torch.Tensor:
+        """int64 [1, U] from a dict of one action per live agent."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict of agent name -> action, got {type(actions).__name__}")
+        live = ", ".join(self.agents)
+        for agent in actions:
+            if agent not in self.agents:
+                raise ValueError(f"actions names unknown agent {agent!r}; the live agents are {live}")
+        values = []
+        for agent in self.agents:
+            if agent not in actions:
+                raise ValueError(f"actions has no action for {agent}; give one per live agent ({live})")
+            values.append(self._check_action(agent, actions[agent]))
+        return torch.tensor([values], dtype=torch.int64)
+
+    @staticmethod
+    def _check_action(agent: str, action) -> int:
+        allowed = ", ".join(f"{i} {name}" for i, name in enumerate(ACTION_NAMES))
+        value = np.asarray(action)
+        if value.size != 1 or value.dtype.kind not in "iu":
+            raise ValueError(f"action for {agent} must be one integer in 0..3 ({allowed}), got {action!r}")
+        value = int(value.reshape(()))
+        if not 0 <= value < len(ACTION_NAMES):
+            raise ValueError(f"action for {agent} is {value}, out of range; allowed is 0..3 ({allowed})")
+        return value
+
+    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+        arrays = {key: self.piloc_env.observation[key][0].cpu().numpy() for key in self._observation_keys}
+        # Copies: the env rewrites these buffers in place on the next step.
+        return {agent: {key: array[i].copy() for key, array in arrays.items()}
+                for i, agent in enumerate(self.agents)}

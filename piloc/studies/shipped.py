@@ -1,0 +1,52 @@
+"""The shipped policies: which file in ``piloc/policies`` stands for which row of the paper's tables.
+
+Every shipped policy ``NAME.pt`` comes with ``NAME.yaml`` (the resolved
+experiment config of its training run), ``NAME-metrics.csv`` (the run's
+per-update metrics) and ``NAME-training-curve.png``; ``piloc/policies/README.md``
+gives each one's command, wall time and evaluation. A folder of the same
+layout (``--checkpoint-dir``) can stand in for the package's.
+
+* comparison (paper table 1): method label -> files, one per training seed;
+* ablation (paper figure 6): variant (experiment config name) -> files;
+* scalability (paper figure 7): team size -> the file trained for it (the
+  2-agent policy is also run at every size).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from piloc.studies.common import POLICY_DIR
+
+#: Table 1 rows: label -> file stems, one per training seed (the first is the headline seed).
+COMPARISON = {
+    "PILOC": ("piloc", "piloc-seed2", "piloc-seed3"),
+    "PILOC (paper model)": ("piloc-paper",),
+    "IPPO": ("ippo",),
+    "MASAC": ("masac",),
+    "QMIX": ("qmix",),
+}
+#: The paper row each label is compared with (the paper model is the paper's PILOC).
+PAPER_ROW = {"PILOC (paper model)": "PILOC"}
+#: Figure 6 variants -> file stems (the full model is table 1's PILOC).
+ABLATION = {
+    "piloc-com-ph": ("piloc-com-ph",),
+    "piloc-ph": ("piloc-ph",),
+    "piloc-com": ("piloc-com",),
+    "piloc": COMPARISON["PILOC"],
+}
+#: Figure 7: team size -> the file stem of the policy trained with that many agents.
+SCALABILITY = {2: "piloc", 3: "piloc-3agents", 4: "piloc-4agents", 5: "piloc-5agents"}
+
+
+def existing(stems, folder: Path | None = None) -> list[str]:
+    """Paths of the ``folder/STEM.pt`` files that exist (default folder: the package's policies), in order."""
+    folder = Path(folder) if folder is not None else POLICY_DIR
+    return [str(folder / f"{stem}.pt") for stem in stems if (folder / f"{stem}.pt").is_file()]
+
+
+def all_stems() -> list[str]:
+    """Every file stem named above, once, in table order."""
+    stems = [stem for group in (*COMPARISON.values(), *ABLATION.values()) for stem in group]
+    stems += list(SCALABILITY.values())
+    return list(dict.fromkeys(stems))
