@@ -79,6 +79,7 @@ nav:
       - Writing plugins: how-to/plugins.md
       - Using a third-party plugin: how-to/third-party-plugins.md
       - Training on a CPU: how-to/train.md
+      - Off-policy baselines (QMIX, MASAC): how-to/offpolicy.md
       - Evaluating and the paper's experiments: how-to/evaluate.md
   - Reference:
       - Plugin hooks: reference/hooks.md
@@ -113,6 +114,10 @@ nav:
           - piloc.train.policy: reference/api/train-policy.md
           - piloc.train.ship: reference/api/train-ship.md
           - piloc.train.quality: reference/api/train-quality.md
+          - piloc.train.offpolicy: reference/api/train-offpolicy.md
+          - piloc.train.replay: reference/api/train-replay.md
+          - piloc.train.qmix: reference/api/train-qmix.md
+          - piloc.train.masac: reference/api/train-masac.md
           - piloc.studies.shipped: reference/api/studies-shipped.md
   - Explanation:
       - Architecture: explanation/architecture.md

@@ -52,9 +52,9 @@ def _config_root() -> Path:
 
 
 CONFIG_ROOT = _config_root()
-GROUPS = ("comm", "rewards", "fallback", "model", "train", "eval")
+GROUPS = ("comm", "rewards", "fallback", "model", "algo", "train", "eval")
 #: Groups whose file fills a nested section rather than the section of their own name.
-GROUP_SECTIONS = {"model": ("train", "network")}
+GROUP_SECTIONS = {"model": ("train", "network"), "algo": ("train",)}
 # Groups whose choice may also be any installed plugin of this kind.
 PLUGIN_GROUPS = {"comm": "comm", "fallback": "fallback"}
 

@@ -11,8 +11,9 @@ from piloc.studies.common import POLICY_DIR
 from piloc.train.config import NetworkConfig
 from piloc.train.policy import load_model
 
-#: The files the learning issue ships (MASAC and QMIX belong to the off-policy issue).
-REQUIRED = ["piloc", "piloc-seed2", "piloc-seed3", "piloc-paper", "ippo", "piloc-ph", "piloc-com", "piloc-com-ph",
+#: One file for every row of the paper's tables 1, figure 6 and figure 7 (MASAC and QMIX belong to the
+#: off-policy issue; PILOC's further training seeds, piloc-seed2 and -seed3, are pooled when shipped).
+REQUIRED = ["piloc", "piloc-paper", "ippo", "piloc-ablation", "piloc-ph", "piloc-com", "piloc-com-ph",
             "piloc-3agents", "piloc-4agents", "piloc-5agents"]
 SHIPPED = [stem for stem in shipped.all_stems() if (POLICY_DIR / f"{stem}.pt").is_file()]
 
@@ -43,6 +44,20 @@ def test_a_shipped_policy_is_the_model_its_recorded_config_names(stem):
     assert saved["network"]["window"] == (recorded.world.pheromone_window or 11 if with_pheromone else None)
 
 
+def _budget(stem: str) -> int:
+    """The agent-steps a shipped policy's run was set to train for."""
+    recorded = OmegaConf.load(POLICY_DIR / f"{stem}.yaml")
+    return recorded.train.total_env_steps * recorded.world.n_agents
+
+
+def test_a_shipped_policy_knows_how_long_it_was_trained():
+    for stem in SHIPPED:
+        record = shipped.training_record(POLICY_DIR / f"{stem}.pt")
+        assert record is not None and record["agent_steps"] > 0 and record["minutes"] > 0, stem
+        assert record["agent_steps"] <= _budget(stem), stem
+    assert shipped.describe_training([POLICY_DIR / "piloc.pt"]).endswith(" min")
+
+
 def test_the_ablation_and_scalability_policies_were_trained_in_their_own_worlds():
     for variant, stems in shipped.ABLATION.items():
         for stem in stems:
@@ -51,6 +66,8 @@ def test_the_ablation_and_scalability_policies_were_trained_in_their_own_worlds(
     for agents, stem in shipped.SCALABILITY.items():
         if stem in SHIPPED:
             assert OmegaConf.load(POLICY_DIR / f"{stem}.yaml").world.n_agents == agents, stem
+    budgets = {stem: _budget(stem) for stems in shipped.ABLATION.values() for stem in stems if stem in SHIPPED}
+    assert len(set(budgets.values())) <= 1, f"the ablation's variants have different training budgets: {budgets}"
     seeds = [OmegaConf.load(POLICY_DIR / f"{stem}.yaml").train.seed for stem in shipped.COMPARISON["PILOC"]
              if stem in SHIPPED]
     assert len(set(seeds)) == len(seeds), "each PILOC file is its own training seed"

@@ -3,16 +3,14 @@
 import csv
 import math
 
-import numpy as np
 import pytest
 import torch
+from small_world import MAPS, TINY_NET, WORLD, Killed, mean_return, tiny_env
 
 from piloc.config import load_config
 from piloc.env.build import make_env
-from piloc.sim.config import WorldConfig
 from piloc.train import mappo
 from piloc.train.config import (
-    EgocentricModelConfig,
     NetworkConfig,
     PaperModelConfig,
     TrainConfig,
@@ -21,40 +19,16 @@ from piloc.train.mappo import Curriculum, TrainingDiverged, compute_gae, train
 from piloc.train.network import ActorCritic
 from piloc.train.policy import load_model, load_policy
 
-# Four rooms joined by doors: random walks bump into walls and miss targets.
-FOUR_ROOMS = """
-############
-#....#.....#
-#....#.....#
-#..........#
-#....#.....#
-###.####.###
-#....#.....#
-#....#.....#
-#..........#
-#....#.....#
-#....#.....#
-############
-"""
-MAPS = np.array([[c == "." for c in line] for line in FOUR_ROOMS.strip().splitlines()])[None]
-WORLD = WorldConfig(map_size=12, n_targets=2, max_steps=30)
 TINY_PAPER_NET = NetworkConfig(model="paper", action_mask=False, critic_scalars=False,
                                paper=PaperModelConfig(patch=2, conv_channels=(8, 8), mixed_channels=8,
                                                       mixed_positions=4, pheromone_channels=(4, 4),
                                                       pheromone_positions=4, hidden=32))
-TINY_NET = NetworkConfig(egocentric=EgocentricModelConfig(local_radius=4, local_channels=(8, 8), local_strides=(1, 2),
-                                                          coarse_window=5, coarse_channels=(8,), coarse_strides=(2,),
-                                                          features=32, hidden=32))
 
 
 def paper_network(critic_input="state", **widths) -> NetworkConfig:
     """The paper's network as the paper has it: no action mask, a maps-only critic."""
     return NetworkConfig(model="paper", action_mask=False, critic_scalars=False, critic_input=critic_input,
                          paper=PaperModelConfig(**widths))
-
-
-def tiny_env(world, batch_size):
-    return make_env(load_config("piloc"), batch_size, world=world, maps=MAPS)
 
 
 def tiny_config(**changes) -> TrainConfig:
@@ -89,10 +63,6 @@ def test_a_finished_run_folder_is_not_overwritten_without_resume(tmp_path):
     train(tiny_config(total_env_steps=32), WORLD, tmp_path, env_factory=tiny_env)
     with pytest.raises(FileExistsError, match="resume"):
         train(tiny_config(total_env_steps=32), WORLD, tmp_path, env_factory=tiny_env)
-
-
-class Killed(Exception):
-    pass
 
 
 def test_resuming_after_a_kill_gives_identical_weights(tmp_path):
@@ -249,17 +219,6 @@ def test_config_overrides_are_checked():
         load_run_config(["train.network.critic_input=everything"])
 
 
-def _mean_return(policy, batch=64, seed=12345):
-    env = make_env(load_config("piloc"), batch, world=WORLD, maps=MAPS, autoreset=False)
-    observation = env.reset(seed=seed)
-    total = torch.zeros(batch)
-    generator = torch.Generator().manual_seed(0)
-    for _ in range(WORLD.max_steps):
-        observation, reward, _, _, info = env.step(policy(observation, generator))
-        total += reward.sum(dim=1)
-    return total.mean().item(), info["targets_found"].float().mean().item()
-
-
 def test_the_masked_egocentric_policy_beats_a_uniform_random_policy_on_a_small_map(tmp_path):
     config = TrainConfig(total_env_steps=16 * 32 * 25, num_envs=16, rollout_length=32, lr=1e-3, critic_lr=1e-3,
                          epochs=2, minibatches=8, curriculum=False, checkpoint_every=1000, progress=False,
@@ -273,8 +232,8 @@ def test_the_masked_egocentric_policy_beats_a_uniform_random_policy_on_a_small_m
     def uniform(observation, generator):
         return torch.randint(0, 4, observation["grid"].shape[:2], generator=generator)
 
-    random_return, random_found = _mean_return(uniform)
-    trained_return, trained_found = _mean_return(trained)
+    random_return, random_found = mean_return(uniform)
+    trained_return, trained_found = mean_return(trained)
     # Random walks on this map: about -44 and 1.6 targets of 2.
     assert trained_return > random_return + 15, (trained_return, random_return)
     assert trained_found >= random_found, (trained_found, random_found)

@@ -5,9 +5,9 @@ The variants are experiment configs: ``piloc-com-ph`` (neither mechanism),
 ``piloc`` (both). Each needs its own trained checkpoint, given with
 ``--checkpoint VARIANT=PATH`` (repeat a variant for more training seeds) or
 found under the shipped names of :data:`piloc.studies.shipped.ABLATION`
-in ``--checkpoint-dir`` (default: the package's ``piloc/policies``; the full
-model is table 1's PILOC with its three training seeds). A variant without
-one is shown as "not trained", never with invented numbers.
+in ``--checkpoint-dir`` (default: the package's ``piloc/policies``, where
+every variant, the full model too, is trained for one budget). A variant
+without one is shown as "not trained", never with invented numbers.
 
 Beside them, the Frontier baseline runs in each variant's world (it needs
 no training, and shows what the comm change alone does to a planner that
@@ -85,9 +85,12 @@ def run_ablation(checkpoints: dict[str, list[str]], plan: Plan, fallback: str = 
     rows = []
     for variant, mine, reference in zip(VARIANTS, learned, frontier):
         label, reported = paper.ABLATION[variant]
+        trained = shipped.describe_training(checkpoints[variant]) if variant in checkpoints else NOT_TRAINED
         rows.append([f"{label} `{variant}`", paper_cell("SR", reported["SR"]), cell(mine, "SR"),
-                     paper_cell("AS", reported["AS"]), cell(mine, "AS"), cell(reference, "SR"), cell(reference, "AS")])
-    table = markdown_table(["variant", "paper SR", "SR", "paper AS", "AS", "Frontier SR", "Frontier AS"], rows)
+                     paper_cell("AS", reported["AS"]), cell(mine, "AS"), cell(reference, "SR"), cell(reference, "AS"),
+                     trained])
+    table = markdown_table(["variant", "paper SR", "SR", "paper AS", "AS", "Frontier SR", "Frontier AS",
+                            "trained for"], rows)
     labels = [paper.ABLATION[v][0].split(" (")[0] for v in VARIANTS]
     panels = {name: [Series("paper", [paper.ABLATION[v][1][name] for v in VARIANTS]),
                      series_of(f"learned (fallback {fallback})", learned, name, note=NOT_TRAINED),

@@ -1,7 +1,7 @@
 """Table 1 of the paper: learned policies against Frontier and random, hybrid fallback on and off.
 
 Out of the box the table has every shipped learned method
-(``piloc.studies.shipped``: PILOC over its three training seeds, PILOC
+(``piloc.studies.shipped``: PILOC over its shipped training seeds, PILOC
 with the paper's network, IPPO, and MASAC and QMIX once they are shipped),
 Frontier and random. More methods are named on the command line
 (``--checkpoint PILOC=runs/piloc/policy.pt``, repeatable; several files
@@ -145,7 +145,8 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         seeds = [per_training_seed[(label, i + 1)] for i in range(max(1, len(method.checkpoints)))]
         spread = f"{len(seeds)}: SR {_spread([s.metric('SR').value for s in seeds], True)} pt, " \
                  f"AS {_spread([s.metric('AS').value for s in seeds], False)}" if len(seeds) > 1 else "—"
-        row += [spread, cell(summary, "messages"), f"{100 * summary.pooled.fallback_share:.1f}%"]
+        trained = shipped.describe_training(method.checkpoints) if method.checkpoints else "—"
+        row += [spread, trained, cell(summary, "messages"), f"{100 * summary.pooled.fallback_share:.1f}%"]
         table_rows.append(row)
         if len(seeds) > 1:
             for i, seed in enumerate(seeds):
@@ -154,7 +155,7 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
     headers = ["method"]
     for name in METRICS:
         headers += [name, f"paper {name}"]
-    headers += ["training seeds: sd", "messages/episode", "fallback share"]
+    headers += ["training seeds: sd", "trained for", "messages/episode", "fallback share"]
     table = markdown_table(headers, table_rows)
     labels = [label for label, _ in rows]
     ordered = [summaries[label] for label in labels]
@@ -173,6 +174,8 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         "action mask (model=paper); 'PILOC' is the default egocentric, masked model (docs/how-to/train.md).",
         "a method with several training seeds pools their episodes; 'training seeds: sd' is the standard "
         "deviation of SR (percentage points) and AS across the training seeds.",
+        "'trained for': agent-steps and wall minutes of training up to the saved policy (the best by validation), "
+        "from the run's metrics; methods trained for different budgets are not a like-for-like comparison.",
         f"paper rows without a method here: {', '.join(missing)}." if missing else "",
         "our Frontier baseline is the nearest-frontier planner of piloc.eval.frontier (goal claims between agents "
         "in comm range); the paper does not describe its Frontier implementation.",

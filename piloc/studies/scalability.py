@@ -83,9 +83,11 @@ def run_scalability(checkpoint: str | None, plan: Plan, agents=AGENTS, fallback:
         reported = paper.SCALABILITY.get(count, {})
         rows.append([str(count), paper_cell("SR", reported.get("SR")), cell(mine, "SR"), cell(theirs, "SR"),
                      cell(reference, "SR"), paper_cell("AS", reported.get("AS")), cell(mine, "AS"),
-                     cell(theirs, "AS"), cell(reference, "AS")])
+                     cell(theirs, "AS"), cell(reference, "AS"),
+                     shipped.describe_training([trained[count]]) if count in trained else NOT_TRAINED])
     table = markdown_table(["agents", "paper SR", "SR, 2-agent policy", "SR, trained for N", "Frontier SR",
-                            "paper AS", "AS, 2-agent policy", "AS, trained for N", "Frontier AS"], rows)
+                            "paper AS", "AS, 2-agent policy", "AS, trained for N", "Frontier AS",
+                            "policy for N trained for"], rows)
     panels = {name: [series_of(f"2-agent policy (fallback {fallback})", learned, name),
                      series_of(f"trained for N agents (fallback {fallback})", own, name),
                      series_of("Frontier", frontier, name),
@@ -100,6 +102,8 @@ def run_scalability(checkpoint: str | None, plan: Plan, agents=AGENTS, fallback:
         if trained else "",
         f"no policy trained for {', '.join(untrained)} agents (--trained N=PATH or --checkpoint-dir)."
         if untrained else "",
+        "'policy for N trained for': agent-steps and wall minutes of the N-agent policy's training, from its run's "
+        "metrics (the policies trained for 3-5 agents have a shorter budget than the 2-agent headline policy).",
         "paper values: section 5.4 states 100% SR from 4 agents and AS falling from 123.51 (2 agents) to 59.01 "
         "(5 agents); other points are not given (table 1 reports AS 129.08 for 2 agents).",
     ]

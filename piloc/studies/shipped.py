@@ -7,7 +7,8 @@ gives each one's command, wall time and evaluation. A folder of the same
 layout (``--checkpoint-dir``) can stand in for the package's.
 
 * comparison (paper table 1): method label -> files, one per training seed;
-* ablation (paper figure 6): variant (experiment config name) -> files;
+* ablation (paper figure 6): variant (experiment config name) -> files, all
+  trained for one budget;
 * scalability (paper figure 7): team size -> the file trained for it (the
   2-agent policy is also run at every size).
 """
@@ -28,12 +29,15 @@ COMPARISON = {
 }
 #: The paper row each label is compared with (the paper model is the paper's PILOC).
 PAPER_ROW = {"PILOC (paper model)": "PILOC"}
-#: Figure 6 variants -> file stems (the full model is table 1's PILOC).
+#: Figure 6 variants -> file stems. Every variant, the full model included, is
+#: trained for the same budget, so that the figure compares mechanisms and not
+#: training time; ``piloc-ablation`` is the full model at that budget (table
+#: 1's PILOC trained longer).
 ABLATION = {
     "piloc-com-ph": ("piloc-com-ph",),
     "piloc-ph": ("piloc-ph",),
     "piloc-com": ("piloc-com",),
-    "piloc": COMPARISON["PILOC"],
+    "piloc": ("piloc-ablation",),
 }
 #: Figure 7: team size -> the file stem of the policy trained with that many agents.
 SCALABILITY = {2: "piloc", 3: "piloc-3agents", 4: "piloc-4agents", 5: "piloc-5agents"}
@@ -50,3 +54,41 @@ def all_stems() -> list[str]:
     stems = [stem for group in (*COMPARISON.values(), *ABLATION.values()) for stem in group]
     stems += list(SCALABILITY.values())
     return list(dict.fromkeys(stems))
+
+
+def training_record(policy_path) -> dict | None:
+    """How long a policy file was trained: ``{"update", "agent_steps", "minutes"}``, or None when unknown.
+
+    The policy file records the update it was saved at (``network.update``);
+    the run's per-update metrics give that update's agent-steps and wall
+    time. They are read from ``STEM-metrics.csv`` beside a shipped policy, or
+    from ``metrics.csv`` in a run folder.
+    """
+    import csv
+
+    import torch
+
+    path = Path(policy_path)
+    try:
+        update = torch.load(path, map_location="cpu", weights_only=True)["network"].get("update")
+    except Exception:  # an unreadable file is reported by the evaluation itself
+        return None
+    for metrics in (path.with_name(f"{path.stem}-metrics.csv"), path.with_name("metrics.csv")):
+        if update is None or not metrics.is_file():
+            continue
+        with metrics.open(newline="") as handle:
+            for row in csv.DictReader(handle):
+                if row.get("update") == str(update):
+                    return {"update": int(update), "agent_steps": int(float(row["agent_steps"])),
+                            "minutes": float(row["wall_time"]) / 60.0}
+    return None
+
+
+def describe_training(paths) -> str:
+    """A table cell for the training budget of one or more policy files: ``"2.79M steps, 25 min"`` each."""
+    cells = []
+    for path in paths:
+        record = training_record(path)
+        cells.append("unknown" if record is None
+                     else f"{record['agent_steps'] / 1e6:.2f}M steps, {record['minutes']:.0f} min")
+    return "; ".join(cells) if cells else "—"

@@ -16,6 +16,12 @@ network on the dungeon train split for a few updates and reports, from one run:
 * what validation adds: one validation's seconds, and its share of training
   time at ``train.validate_every`` (the timed updates run without it).
 
+``--algos mappo,qmix,masac`` adds a table of the three trainers on the same
+environment and model: end-to-end agent-steps per second, the update's
+share, agent-samples trained per second (off-policy: replayed samples) and
+the replay buffer's memory, per agent-step and for one holding 1 M
+agent-steps (:func:`run_algorithm_benchmark`).
+
 Targets (the learning issue): simulator <= 10% of training time, update >=
 35% of the matmul rate, end-to-end >= 2,500 agent-steps/s with the default
 model.
@@ -164,6 +170,66 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     }
 
 
+def run_algorithm_benchmark(train_cfg: TrainConfig, world_cfg: WorldConfig, algo: str, updates: int = 4,
+                            warmup: int = 1) -> dict:
+    """Speed of one trainer (``algo``) over ``updates`` timed updates, for :func:`algorithms_table`.
+
+    Off-policy runs start learning after the warmup updates (``learning_starts`` is
+    set to the rows they store), so every timed update includes its gradient steps.
+    """
+    from piloc.train import mappo
+    from piloc.train.replay import ReplayBuffer
+
+    cfg = dataclasses.replace(train_cfg, algo=algo, progress=False, checkpoint_every=10**9, validate_every=0)
+    cfg.total_env_steps = (warmup + updates) * cfg.steps_per_update
+    if algo != "mappo":
+        cfg.precision = "float32" if cfg.precision == "bfloat16" else cfg.precision
+        rows = warmup * cfg.rollout_length
+        cfg.offpolicy = dataclasses.replace(cfg.offpolicy, learning_starts=max(2, rows),
+                                            replay_capacity=max(cfg.offpolicy.replay_capacity, rows + 1))
+    world = world_cfg or WorldConfig()
+    marks = {}
+
+    def mark(update, row):
+        marks[update] = (time.perf_counter(), row["seconds_update"])
+
+    with tempfile.TemporaryDirectory() as run_dir:
+        mappo.train(cfg, world, run_dir, env_factory=None, on_update=mark)
+    first, last = marks[warmup], marks[warmup + updates]
+    wall, update_time = last[0] - first[0], last[1] - first[1]
+    agent_steps = updates * cfg.steps_per_update * world.n_agents
+    if algo == "mappo":
+        trained, per_step, replay = cfg.epochs * agent_steps, float("nan"), float("nan")
+    else:
+        trained = updates * cfg.offpolicy.gradient_steps * cfg.offpolicy.batch_size * world.n_agents
+        env = mappo.default_env_factory(world, 1)
+        buffer = ReplayBuffer(2, env.reset(seed=0))
+        per_step = buffer.bytes_per_agent_step()
+        replay = per_step * cfg.offpolicy.replay_capacity * cfg.num_envs * world.n_agents
+    return {"algo": algo, "agent_steps_per_s": agent_steps / wall, "share_update": update_time / wall,
+            "samples_per_s": trained / update_time, "replay_bytes_per_agent_step": per_step,
+            "replay_gb": replay / 1e9, "replay_gb_per_million": per_step * 1e6 / 1e9}
+
+
+def algorithms_table(rows: list[dict], train_cfg: TrainConfig) -> str:
+    """The trainers side by side (:func:`run_algorithm_benchmark` rows) as a markdown table."""
+    def gb(value: float) -> str:
+        return "—" if value != value else f"{value:.2f} GB"
+
+    off = train_cfg.offpolicy
+    lines = [f"Off-policy settings: replay_capacity={off.replay_capacity} rows x num_envs={train_cfg.num_envs}, "
+             f"gradient_steps={off.gradient_steps} x batch_size={off.batch_size} per update, float32",
+             "", "| trainer | end-to-end agent-steps/s | update share | agent-samples trained/s | "
+             "replay per agent-step | replay buffer (train.offpolicy) | replay holding 1 M agent-steps |",
+             "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        per_step = row["replay_bytes_per_agent_step"]
+        lines.append(f"| {row['algo']} | {row['agent_steps_per_s']:,.0f} | {100 * row['share_update']:.0f}% | "
+                     f"{row['samples_per_s']:,.0f} | {'—' if per_step != per_step else f'{per_step / 1e3:.1f} kB'} | "
+                     f"{gb(row['replay_gb'])} | {gb(row['replay_gb_per_million'])} |")
+    return "\n".join(lines)
+
+
 def median_run(runs: list[dict]) -> dict:
     """The run with the median update/matmul ratio (the upper middle one of an even count),
     with every run's ratio and end-to-end speed under ``runs_update_vs_matmul`` and
@@ -222,8 +288,16 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates first (default 1)")
     parser.add_argument("--repeats", type=int, default=3,
                         help="measurements in a row; the table is the median one (default 3)")
+    parser.add_argument("--algos", metavar="LIST",
+                        help="also compare trainers, e.g. mappo,qmix,masac (speed, samples trained, replay memory)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="train.* / world.* overrides")
     args = parser.parse_args(argv)
+    from piloc.train.config import ALGOS
+
+    algos = [name for name in (args.algos or "").split(",") if name]
+    unknown = [name for name in algos if name not in ALGOS]
+    if unknown:
+        parser.error(f"--algos: unknown trainer {unknown[0]!r}; choose from {', '.join(ALGOS)}")
     for name in ("updates", "warmup", "repeats"):
         # At least one warmup update: the first one compiles kernels and allocates buffers.
         if getattr(args, name) < 1:
@@ -233,6 +307,14 @@ def main(argv=None) -> int:
     train_cfg, world_cfg = load_run_config(args.overrides)
     runs = [run_benchmark(train_cfg, world_cfg, args.updates, args.warmup) for _ in range(args.repeats)]
     print(markdown_table(median_run(runs)))
+    if algos:
+        rows = []
+        for algo in algos:  # the median run of each trainer by end-to-end speed
+            measured = sorted((run_algorithm_benchmark(train_cfg, world_cfg, algo, args.updates, args.warmup)
+                               for _ in range(args.repeats)), key=lambda row: row["agent_steps_per_s"])
+            rows.append(measured[len(measured) // 2])
+        print()
+        print(algorithms_table(rows, train_cfg))
     return 0
 
 

@@ -16,6 +16,9 @@ CRITIC_INPUTS = ("state", "state+local", "local")
 #: The models ``train.network.model`` chooses from (``configs/model/``).
 MODELS = ("egocentric", "paper")
 PRECISIONS = ("auto", "float32", "bfloat16")
+#: The trainers ``train.algo`` chooses from (``configs/algo/``).
+ALGOS = ("mappo", "qmix", "masac")
+TARGET_UPDATES = ("polyak", "hard")
 
 
 @dataclass
@@ -129,6 +132,80 @@ class NetworkConfig:
 
 
 @dataclass
+class OffPolicyConfig:
+    """Replay and update settings shared by QMIX and MASAC (``train.offpolicy``; :mod:`piloc.train.offpolicy`)."""
+
+    #: Rows the replay buffer keeps: env steps of all train.num_envs environments, so it
+    #: holds replay_capacity * num_envs * n_agents agent-steps (about 18.5 kB each with
+    #: 2 agents on 60x60 maps: 1024 rows of 64 environments are 2.4 GB).
+    replay_capacity: int = field(default=1024, metadata=allowed(2))
+    #: Transitions (one environment step, all its agents) per gradient step.
+    batch_size: int = field(default=256, metadata=allowed(1))
+    #: Gradient steps after each rollout of train.rollout_length steps.
+    gradient_steps: int = field(default=16, metadata=allowed(1))
+    #: No gradient step before the buffer holds this many rows.
+    learning_starts: int = field(default=64, metadata=allowed(2))
+    #: Steps of the n-step return (1: one-step TD targets).
+    n_step: int = field(default=1, metadata=allowed(1))
+    #: "polyak": target weights move by ``tau`` after every gradient step; "hard": they
+    #: are copied every ``target_update_every`` gradient steps.
+    target_update: str = field(default="polyak", metadata=allowed(choices=TARGET_UPDATES))
+    #: Polyak rate.
+    tau: float = field(default=0.005, metadata=allowed(0.0, 1.0, low_open=True))
+    #: Gradient steps between hard target copies.
+    target_update_every: int = field(default=200, metadata=allowed(1))
+    #: Gradient norm clip of the off-policy losses (pymarl's QMIX uses 10).
+    max_grad_norm: float = field(default=10.0, metadata=allowed(0.0, low_open=True))
+
+    def validate(self) -> "OffPolicyConfig":
+        check_fields(self, "train.offpolicy")
+        if self.learning_starts > self.replay_capacity:
+            raise ConfigError(f"train.offpolicy.learning_starts={self.learning_starts} is more than the "
+                              f"replay_capacity={self.replay_capacity} rows the buffer can hold")
+        return self
+
+
+@dataclass
+class QmixConfig:
+    """QMIX settings (``train.qmix``; :mod:`piloc.train.qmix`)."""
+
+    #: Width of the mixing network's hidden layer (pymarl's 32).
+    mixing_embed: int = field(default=32, metadata=allowed(1))
+    #: Side of the blocks the mixer's view of the global state averages (a 60x60 state
+    #: becomes 4 planes of 15x15 means).
+    state_block: int = field(default=4, metadata=allowed(1))
+    #: Epsilon-greedy exploration: epsilon falls linearly from start to end over
+    #: epsilon_env_steps environment steps. Random moves are drawn among allowed ones.
+    epsilon_start: float = field(default=1.0, metadata=allowed(0.0, 1.0))
+    epsilon_end: float = field(default=0.05, metadata=allowed(0.0, 1.0))
+    epsilon_env_steps: int = field(default=100_000, metadata=allowed(1))
+    #: Double Q-learning: the online network picks the next action, the target network values it.
+    double_q: bool = True
+
+    def validate(self) -> "QmixConfig":
+        check_fields(self, "train.qmix")
+        return self
+
+
+@dataclass
+class MasacConfig:
+    """MASAC settings (``train.masac``; :mod:`piloc.train.masac`)."""
+
+    #: Initial entropy temperature alpha.
+    alpha_init: float = field(default=0.1, metadata=allowed(0.0, low_open=True))
+    #: Tune alpha so the policy's entropy tracks target_entropy_ratio * log(allowed moves).
+    autotune_alpha: bool = True
+    #: The entropy target as a share of the largest entropy of each state's allowed moves.
+    target_entropy_ratio: float = field(default=0.5, metadata=allowed(0.0, 1.0, low_open=True))
+    #: Adam learning rate of log(alpha).
+    alpha_lr: float = field(default=3e-4, metadata=allowed(0.0, low_open=True))
+
+    def validate(self) -> "MasacConfig":
+        check_fields(self, "train.masac")
+        return self
+
+
+@dataclass
 class TrainConfig:
     """MAPPO training of one shared actor and one shared critic (paper 4.7 and 5.1)."""
 
@@ -218,6 +295,16 @@ class TrainConfig:
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
+    # ------------------------------------------------------------ algorithm
+    #: The trainer: "mappo" (piloc.train.mappo, the paper's), "qmix" or "masac" (the
+    #: off-policy baselines, piloc.train.offpolicy). The PPO settings above are MAPPO's;
+    #: the off-policy trainers use lr, critic_lr, adam_eps, gamma, the curriculum, the
+    #: network and the run settings, and their own sections below.
+    algo: str = field(default="mappo", metadata=allowed(choices=ALGOS))
+    offpolicy: OffPolicyConfig = field(default_factory=OffPolicyConfig)
+    qmix: QmixConfig = field(default_factory=QmixConfig)
+    masac: MasacConfig = field(default_factory=MasacConfig)
+
     # ------------------------------------------------------------ run
     #: Seeds the network initialisation, action sampling, minibatch order and the
     #: environments (env b starts from hashing.env_seed(seed, b)).
@@ -259,7 +346,13 @@ class TrainConfig:
             raise ConfigError(
                 f"train.curriculum_start={self.curriculum_start} is above train.curriculum_max={self.curriculum_max}"
             )
+        if self.algo != "mappo" and self.precision == "bfloat16":
+            raise ConfigError(f"train.precision=bfloat16 is for algo=mappo; algo={self.algo} trains in float32 "
+                              "(use precision auto or float32)")
         self.network.validate()
+        self.offpolicy.validate()
+        self.qmix.validate()
+        self.masac.validate()
         return self
 
     @property

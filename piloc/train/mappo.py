@@ -280,9 +280,10 @@ METRIC_FIELDS = (
 class RunLog:
     """metrics.csv rows and TensorBoard scalars, one per logged update."""
 
-    def __init__(self, run_dir: Path, resume_after: int | None):
+    def __init__(self, run_dir: Path, resume_after: int | None, fields: tuple[str, ...] = METRIC_FIELDS):
         from torch.utils.tensorboard import SummaryWriter
 
+        self.fields = fields
         self.path = run_dir / METRICS_NAME
         if resume_after is not None and self.path.exists():
             # Rows written after the checkpoint are redone by the resumed run.
@@ -291,7 +292,7 @@ class RunLog:
         else:
             rows = []
         with open(self.path, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, METRIC_FIELDS)
+            writer = csv.DictWriter(handle, self.fields)
             writer.writeheader()
             writer.writerows(rows)
         purge = None if resume_after is None else resume_after + 1
@@ -299,7 +300,7 @@ class RunLog:
 
     def write(self, row: dict) -> None:
         with open(self.path, "a", newline="") as handle:
-            csv.DictWriter(handle, METRIC_FIELDS).writerow(
+            csv.DictWriter(handle, self.fields).writerow(
                 {key: ("" if isinstance(value, float) and math.isnan(value) else value) for key, value in row.items()})
         for key, value in row.items():
             if key != "update" and isinstance(value, (int, float)) and not math.isnan(value):
@@ -400,7 +401,7 @@ def _check_finite(update: int, where: str, values: dict, checkpoint: str) -> Non
 def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool = False,
           env_factory: Callable | None = None, on_update: Callable[[int, dict], None] | None = None,
           experiment=None, validation_env_factory: Callable | None = None) -> dict:
-    """Train MAPPO; write config.yaml, metrics.csv, TensorBoard logs and checkpoints to ``run_dir``.
+    """Train with ``train_cfg.algo`` (MAPPO here, QMIX or MASAC in :mod:`piloc.train.offpolicy`); write config.yaml, metrics.csv, TensorBoard logs and checkpoints to ``run_dir``.
 
     Args:
         train_cfg, world_cfg: settings (the curriculum overrides ``max_steps``).
@@ -451,8 +452,11 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
         if validation_env_factory is None:
             # A caller's own env_factory (its maps, its plugins) serves validation too.
             validation_env_factory = env_factory or default_validation_env_factory
-        return _train(cfg, world, run_dir, resume, env_factory, _with_observers(on_update, run_dir, experiment),
-                      validation_env_factory)
+        loop = _train
+        if cfg.algo != "mappo":
+            from piloc.train.offpolicy import train_offpolicy as loop
+        return loop(cfg, world, run_dir, resume, env_factory, _with_observers(on_update, run_dir, experiment),
+                    validation_env_factory)
     finally:
         torch.set_num_threads(threads_before)
 

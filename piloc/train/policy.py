@@ -45,6 +45,8 @@ def load_model(path, map_location: str = "cpu") -> nn.Module:
                              f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
     else:
         model.load_state_dict(saved["model"])
+    # Which trainer made it: a QMIX network's outputs are Q-values, so it acts greedily.
+    model.trained_by = saved["network"].get("algo", "mappo")
     return model.eval()
 
 
@@ -72,16 +74,19 @@ class TrainedPolicy:
     def __init__(self, model: nn.Module, seed: int = 0):
         self.model = model
         self.generator = torch.Generator().manual_seed(seed)
+        #: QMIX's outputs are action values, not logits: it always takes the best move.
+        self.greedy_only = getattr(model, "trained_by", "mappo") == "qmix"
 
     def act(self, observation: dict[str, torch.Tensor], deterministic: bool = True) -> torch.Tensor:
         """int64 [B, U] actions for an env observation (``grid`` [B, U, 3, N, N], ``pheromone``).
 
         ``deterministic``: the most probable action; otherwise a sample of the
-        actor's Categorical distribution.
+        actor's Categorical distribution. A QMIX network always acts greedily
+        (its outputs are Q-values).
         """
         with torch.no_grad():
             logits = self.model.logits(observation["grid"], observation.get("pheromone"))
-        if deterministic:
+        if deterministic or self.greedy_only:
             return logits.argmax(dim=-1)
         probabilities = torch.softmax(logits, dim=-1).reshape(-1, logits.shape[-1])
         return torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])

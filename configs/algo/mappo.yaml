@@ -1,0 +1,2 @@
+# MAPPO (piloc.train.mappo): the paper's trainer, the default.
+algo: mappo
