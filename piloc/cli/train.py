@@ -1,4 +1,4 @@
-"""``piloc train``: run or resume MAPPO training.
+"""``piloc train``: run or resume training (MAPPO; ``algo=qmix`` or ``algo=masac`` for the off-policy baselines).
 
     piloc train [EXPERIMENT] [--run-dir DIR] [--resume] [override ...]
 
@@ -147,7 +147,7 @@ def add_commands(subparsers) -> None:
     curve.add_argument("run_dir", help="run folder holding metrics.csv")
     curve.add_argument("--out", default="training-curve.png", help="PNG to write")
     curve.set_defaults(handler=_curve)
-    parser = subparsers.add_parser("train", help="train the shared actor-critic with MAPPO",
+    parser = subparsers.add_parser("train", help="train a shared policy: MAPPO (default), or algo=qmix | algo=masac",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", help="run folder (default runs/<date-time>)")
     parser.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint")

@@ -30,6 +30,7 @@ import math
 import random
 import time
 from collections import deque
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -93,8 +94,6 @@ class GreedyPolicy(ModelPolicy):
 def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, env_factory, on_update,
                     validation_env_factory) -> dict:
     """The loop of the module doc; called by :func:`piloc.train.mappo.train` after the run folder is checked."""
-    from contextlib import nullcontext
-
     checkpoint_path = run_dir / CHECKPOINT_NAME
     random.seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
