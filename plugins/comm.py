@@ -35,7 +35,7 @@ def connected_components(adjacency: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class RangeParams:
-    #: Link distance in cells; a negative value means world.comm_range.
+    #: Link distance in cells (>= 0); -1 means world.comm_range.
     comm_range: float = -1.0
 
 
@@ -46,7 +46,7 @@ class NoParams:
 
 @dataclass
 class LossyParams:
-    #: Link distance in cells; a negative value means world.comm_range.
+    #: Link distance in cells (>= 0); -1 means world.comm_range.
     comm_range: float = -1.0
     #: Probability that a link in range drops this step (both directions together).
     drop_probability: float = 0.2
@@ -55,6 +55,9 @@ class LossyParams:
 
 
 def _range_of(params, context: BuildContext) -> float:
+    if params.comm_range < 0 and params.comm_range != -1:
+        raise ValueError(f"comm.params.comm_range={params.comm_range} is not allowed; give a distance >= 0 in "
+                         "cells, or -1 for world.comm_range")
     value = params.comm_range if params.comm_range >= 0 else context.world.comm_range
     return float(value)
 

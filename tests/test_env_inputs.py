@@ -110,3 +110,31 @@ def test_step_before_reset_is_an_error():
     fresh = make_env(load_config("piloc"), 2, world=WorldConfig(map_size=12, n_targets=3), maps=room()[None])
     with pytest.raises(RuntimeError, match="reset"):
         fresh.step(torch.zeros((2, 2), dtype=torch.int64))
+
+
+@pytest.mark.parametrize("bad", ["ab", None, [["x", "y"], ["z", "w"]], [[1], [2, 3]]])
+def test_actions_that_are_not_numbers_get_the_documented_value_error(env, bad):
+    with pytest.raises(ValueError, match=r"actions must be an integer tensor of shape \(2, 2\)"):
+        env.step(bad)
+
+
+def test_a_map_of_nan_is_refused_not_read_as_free():
+    grid = np.full((12, 12), np.nan)
+    grid[0] = 0
+    with pytest.raises(ValueError, match="map #0.*values other than 0 and 1.*nan"):
+        make_env(load_config("piloc"), 1, world=WorldConfig(map_size=12), maps=grid[None])
+
+
+@pytest.mark.parametrize("seed", [-1, 2**64])
+def test_a_seed_outside_0_to_2_64_is_refused(env, seed):
+    with pytest.raises(ValueError, match=r"seed=.* is not allowed; give an int in 0\.\.2\*\*64-1"):
+        env.reset(seed=seed)
+
+
+@pytest.mark.parametrize("comm", ["range", "lossy"])
+def test_a_negative_comm_range_other_than_minus_one_is_refused(comm):
+    config = load_config("piloc", [f"comm={comm}", "comm.params.comm_range=-3"])
+    with pytest.raises(ValueError, match=r"comm_range=-3.0 is not allowed; give a distance >= 0 in cells, or -1"):
+        make_env(config, 1, world=WorldConfig(map_size=12, n_targets=3), maps=room()[None])
+    make_env(load_config("piloc", [f"comm={comm}", "comm.params.comm_range=-1"]), 1,
+             world=WorldConfig(map_size=12, n_targets=3), maps=room()[None])

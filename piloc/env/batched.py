@@ -46,6 +46,10 @@ OBSERVATION_KEYS = ("grid", "pheromone", "state")
 def seeds_for(seed, batch_size: int) -> torch.Tensor:
     """int32 [B] per-environment seeds (uint32 bits) from an int or a sequence of B ints."""
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        if not 0 <= int(seed) < 2**64:
+            # Negative seeds would alias large ones (seed & 2**64-1); the PettingZoo wrapper refuses them too.
+            raise ValueError(f"seed={int(seed)} is not allowed; give an int in 0..2**64-1 or {batch_size} "
+                             "per-environment ints in 0..2**32-1")
         values = [hashing.env_seed(int(seed), b) for b in range(batch_size)]
     else:
         values = [int(s) for s in (seed.tolist() if hasattr(seed, "tolist") else seed)]
@@ -387,7 +391,12 @@ class PilocEnv:
     def _check_actions(self, actions) -> torch.Tensor:
         expected = (self.batch_size, self.n_agents)
         if not isinstance(actions, torch.Tensor):
-            actions = torch.as_tensor(np.asarray(actions))
+            try:
+                actions = torch.as_tensor(np.asarray(actions))
+            except (TypeError, ValueError, RuntimeError):
+                # Strings, None, ragged lists: numpy or torch cannot make integers of them.
+                raise ValueError(f"actions must be an integer tensor of shape {expected} with values 0..3, got "
+                                 f"{type(actions).__name__} {str(actions)[:60]!r}") from None
         if actions.dtype.is_floating_point or actions.dtype.is_complex or actions.dtype == torch.bool:
             raise ValueError(f"actions must be an integer tensor of shape {expected}, got dtype {actions.dtype}")
         if tuple(actions.shape) != expected:

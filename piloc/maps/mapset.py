@@ -18,6 +18,28 @@ class MapError(ValueError):
     """A map is malformed or unusable; the message names the map."""
 
 
+def as_bool(grids: np.ndarray, name: str) -> np.ndarray:
+    """``grids`` (one map or a stack) as bool, accepting 0/1 numbers and nothing else.
+
+    A grid read from text or an image may hold 0 and 1 as numbers; any other
+    value (2, 0.5, NaN) is refused rather than thresholded, which would hide
+    a wrong conversion (NaN would read as free).
+
+    Raises:
+        MapError naming ``name`` and the first value that is not 0 or 1.
+    """
+    if grids.dtype == bool:
+        return grids
+    if grids.dtype.kind not in "iuf" or not np.isin(grids, (0, 1)).all():
+        odd = grids.reshape(-1)[~np.isin(grids.reshape(-1), (0, 1))][:1] if grids.dtype.kind in "iuf" else []
+        found = f" (for example {odd[0].item()!r})" if len(odd) else ""
+        raise MapError(
+            f"map {name!r}: grid has dtype {grids.dtype} with values other than 0 and 1{found}; "
+            "a map must be bool (True = free) or hold only 0 and 1"
+        )
+    return grids.astype(bool)
+
+
 def validate_grid(grid: np.ndarray, name: str, size: int | None = None, min_free: int = 1) -> np.ndarray:
     """Check one map and return it as a bool grid.
 
@@ -39,15 +61,7 @@ def validate_grid(grid: np.ndarray, name: str, size: int | None = None, min_free
     grid = np.asarray(grid)
     if grid.ndim != 2 or grid.shape[0] != grid.shape[1]:
         raise MapError(f"map {name!r}: grid has shape {grid.shape}; a map must be a 2-D square N x N grid")
-    if grid.dtype != bool:
-        # Accept 0/1 numbers (a grid read from text or an image), nothing else:
-        # silently thresholding other values would hide a wrong conversion.
-        if grid.dtype.kind not in "iuf" or not np.isin(grid, (0, 1)).all():
-            raise MapError(
-                f"map {name!r}: grid has dtype {grid.dtype} with values other than 0 and 1; "
-                "a map must be bool (True = free) or hold only 0 and 1"
-            )
-        grid = grid.astype(bool)
+    grid = as_bool(grid, name)
     if size is not None and grid.shape[0] != size:
         raise MapError(f"map {name!r}: grid is {grid.shape[0]}x{grid.shape[1]}; this batch needs {size}x{size}")
     free = int(np.count_nonzero(grid))

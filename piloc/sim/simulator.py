@@ -13,6 +13,7 @@ import math
 import numpy as np
 import torch
 
+from piloc.maps.mapset import as_bool
 from piloc.sim import kernels as K
 from piloc.sim import reward as R
 from piloc.sim.backend import compiled, start_taichi
@@ -49,6 +50,8 @@ def prepare_map_pool(maps: np.ndarray, config: WorldConfig, names=None
             f"{names[0]} is {maps.shape[1]}x{maps.shape[2]} but world.map_size={n}; "
             f"every map in a batch must be {n}x{n}"
         )
+    for i in range(len(maps)):  # NaN and other non-0/1 values are refused, not read as free
+        as_bool(maps[i], names[i])
     free = maps != 0
     counts = free.reshape(len(free), -1).sum(axis=1)
     needed = config.n_agents + config.n_targets
