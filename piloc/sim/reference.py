@@ -189,14 +189,14 @@ class ReferenceWorld:
         self.map_id[b] = map_id
         self.t[b] = 0
         free = self.free_cells[map_id]
-        # Agents then targets, each on a distinct free cell: a hashed pick,
-        # moved forward to the next untaken free cell when taken.
+        # Agents then targets, drawn without replacement: entity e takes the r-th
+        # free cell not taken yet (free cells in row-major order), r uniform in
+        # 0..len(free)-e-1 (SPEC: every allowed placement equally likely).
         taken: list[int] = []
         for entity in range(c.n_agents + c.n_targets):
-            pick = hashing.hash4(seed, episode, 0, hashing.stream(hashing.PURPOSE_PLACE, entity)) % len(free)
-            while int(free[pick]) in taken:
-                pick = (pick + 1) % len(free)
-            taken.append(int(free[pick]))
+            rank = hashing.hash4(seed, episode, 0, hashing.stream(hashing.PURPOSE_PLACE, entity)) % (len(free) - entity)
+            untaken = [int(cell) for cell in free if int(cell) not in taken]
+            taken.append(untaken[rank])
         cells = np.asarray([divmod(cell, c.map_size) for cell in taken], np.int64)
         self.agent_pos[b] = cells[: c.n_agents]
         self.target_pos[b] = cells[c.n_agents :]

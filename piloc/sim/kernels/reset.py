@@ -66,25 +66,32 @@ def build(L):
                     for w in range(live_flags.shape[2]):
                         live_flags[b, plane, w] = ti.u8(0)
                 count = free_cells[m, 0]
-                # Agents then targets on distinct free cells: a hashed pick,
-                # moved on to the next untaken free cell while taken.
+                # Agents then targets on distinct free cells, drawn without replacement:
+                # entity e takes the r-th untaken free cell, r uniform in 0..count-e-1.
+                # The free list is in row-major order, so "untaken cells before p" can be
+                # counted by comparing cells; p = r + (taken cells at or before p) is found
+                # by iterating from p = r (it only grows, at most e + 1 rounds).
                 for entity in range(U + G):
-                    pick = ti.i32(hash4(seed, episode, ti.u32(0), ti.u32(PLACE) | ti.u32(entity)) % ti.u32(count))
+                    rank = ti.i32(hash4(seed, episode, ti.u32(0), ti.u32(PLACE) | ti.u32(entity))
+                                  % ti.u32(count - entity))
+                    pick = rank
                     cell = free_cells[m, 1 + pick]
-                    taken = 1
-                    while taken:
-                        taken = 0
+                    moving = 1
+                    while moving:
+                        before = 0
                         for other in range(entity):
                             other_cell = 0
                             if other < U:
                                 other_cell = agent_ints[b, other, AGENT_ROW] * N + agent_ints[b, other, AGENT_COL]
                             else:
                                 other_cell = targets[b, other - U, TARGET_ROW] * N + targets[b, other - U, TARGET_COL]
-                            if other_cell == cell:
-                                taken = 1
-                        if taken:
-                            pick = (pick + 1) % count
+                            if other_cell <= cell:
+                                before += 1
+                        moving = 0
+                        if rank + before != pick:
+                            pick = rank + before
                             cell = free_cells[m, 1 + pick]
+                            moving = 1
                     if entity < U:
                         agent_ints[b, entity, AGENT_ROW] = cell // N
                         agent_ints[b, entity, AGENT_COL] = cell % N
