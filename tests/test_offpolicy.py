@@ -211,3 +211,16 @@ def test_the_trainer_table_reports_speed_samples_and_replay_memory():
     assert "| mappo | 1,234 | 70% | 5,000 | — | — | — |" in table
     with pytest.raises(SystemExit):
         bench.main(["--algos", "mappo,dqn"])
+
+
+def test_an_offpolicy_run_refuses_a_fallback_planner(tmp_path):
+    from small_world import MAPS
+
+    from piloc.config import load_config
+    from piloc.env.build import make_env
+
+    def with_planner(world, batch_size):
+        return make_env(load_config("piloc", ["fallback=hybrid"]), batch_size, world=world, maps=MAPS)
+
+    with pytest.raises(ValueError, match="fallback=none"):
+        train(offpolicy_config("qmix"), WORLD, tmp_path, env_factory=with_planner)

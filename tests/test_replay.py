@@ -43,18 +43,25 @@ def test_a_one_step_sample_pairs_each_row_with_the_next():
     assert bool((batch.actions[:, 0] == t % 4).all()) and int(t.max()) <= 10  # row 11 has no successor yet
 
 
-def test_n_step_windows_stop_at_termination_and_skip_truncation():
+def test_n_step_windows_stop_at_termination_and_before_a_truncated_last_step():
     buffer = ReplayBuffer(30, observation(0))
     fill(buffer, 20, terminated_at={5}, truncated_at={12})
-    batch = buffer.sample(2000, n_step=3, gamma=0.5)
+    batch = buffer.sample(3000, n_step=3, gamma=0.5)
     t = batch.observation["grid"][:, 0, 0, 0, 0].long()
-    assert not bool(((t >= 10) & (t <= 12)).any()), "windows running into the truncation at row 12 are never drawn"
+    assert not bool((t == 12).any()), "the truncated episode's last step has no stored successor: never drawn"
     for start in (3, 4, 5):  # windows that reach the termination at row 5 end there and do not bootstrap
         rows = t == start
         assert bool(rows.any())
         expected = sum(0.5 ** k * r for k, r in enumerate(range(start, 6)))
         assert torch.allclose(batch.returns[rows, 0], torch.tensor(float(expected)))
         assert bool((batch.discount[rows] == 0).all())
+    for start, length in ((10, 2), (11, 1)):  # they stop before row 12 and bootstrap from its observation
+        rows = t == start
+        assert bool(rows.any())
+        expected = sum(0.5 ** k * r for k, r in enumerate(range(start, start + length)))
+        assert torch.allclose(batch.returns[rows, 0], torch.tensor(float(expected)))
+        assert torch.allclose(batch.discount[rows], torch.tensor(0.5 ** length))
+        assert bool((batch.next_observation["grid"][rows, 0, 0, 0, 0] == 12).all())
     rows = t == 0
     assert torch.allclose(batch.returns[rows, 0], torch.tensor(0 + 0.5 * 1 + 0.25 * 2))
     assert torch.allclose(batch.discount[rows], torch.tensor(0.125))
@@ -93,5 +100,5 @@ def test_bad_settings_are_refused_with_what_is_allowed():
     with pytest.raises(ValueError, match="needs more than 2"):
         buffer.sample(4, n_step=2)
     fill(buffer, 4, truncated_at={0, 1, 2, 3})
-    with pytest.raises(ValueError, match="no valid"):
+    with pytest.raises(ValueError, match="no valid window"):
         buffer.sample(4, n_step=1)

@@ -160,8 +160,15 @@ class MasacLearner:
         self.gradient_steps += 1
         update_targets([(self.critic, self.target_critic)], self.cfg.offpolicy, self.gradient_steps)
         return {"loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
-                "entropy": float(entropy.mean()), "alpha": float(self.alpha), "q_total": float(q.mean()),
+                "entropy": float(entropy.mean()), "alpha": float(self.alpha),
+                "q_total": float((probabilities.detach() * q).sum(dim=-1).mean()),  # the policy's value, per agent
                 "grad_norm": float(critic_norm), "grad_norm_actor": float(actor_norm)}
+
+    def named_parameters(self):
+        """The trained weights (actor, critics, temperature), for the trainer's finiteness check."""
+        yield from self.model.named_parameters(prefix="model")
+        yield from self.critic.named_parameters(prefix="critic")
+        yield "log_alpha", self.log_alpha
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

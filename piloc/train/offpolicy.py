@@ -106,6 +106,11 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
     if env.batch_size != cfg.num_envs:
         raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")
     env.config.max_steps = curriculum.limit if cfg.curriculum else world.max_steps
+    if env.planner is not None:
+        # A planner replaces some moves inside env.step; the replay would store the policy's
+        # moves as if they had been taken, and QMIX would bootstrap on values of refused ones.
+        raise ValueError(f"algo={cfg.algo} trains without a fallback planner: set fallback=none "
+                         "(the planner is for evaluation: piloc eval --fallback hybrid)")
     obs = env.reset(seed=cfg.seed)
     U = env.n_agents
     model = build_model(cfg.network, obs, world.pheromone_max)
@@ -195,7 +200,7 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                     for key, value in result.items():
                         stats.setdefault(key, []).append(value)
                     samples_trained += cfg.offpolicy.batch_size * U
-            bad = [name for name, p in model.named_parameters() if not bool(torch.isfinite(p).all())]
+            bad = [name for name, p in learner.named_parameters() if not bool(torch.isfinite(p).all())]
             if bad:
                 _check_finite(update, "after the optimiser step", {f"weights of {bad[0]}": math.nan}, last_good)
             timers["update"] += time.perf_counter() - tick
@@ -229,7 +234,9 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                     "best_return": curriculum.best_return if math.isfinite(curriculum.best_return) else math.nan,
                     **{key: _mean(stats.get(key, [])) for key in
                        ("loss", "actor_loss", "q_total", "entropy", "alpha", "grad_norm", "grad_norm_actor")},
-                    "epsilon": learner.epsilon(env_steps) if hasattr(learner, "epsilon") else math.nan,
+                    # The epsilon this update's rollout acted with.
+                    "epsilon": learner.epsilon((update - 1) * cfg.steps_per_update) if hasattr(learner, "epsilon")
+                    else math.nan,
                     "lr": cfg.lr, "replay_rows": len(buffer), "replay_gb": buffer.nbytes() / 1e9,
                     "val_success_rate": validation.success_rate if validation else math.nan,
                     "val_average_steps": validation.average_steps if validation else math.nan,

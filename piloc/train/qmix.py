@@ -153,6 +153,11 @@ class QmixLearner:
         update_targets([(self.model.actor, self.target_model.actor), (self.mixer, self.target_mixer)],
                        self.cfg.offpolicy, self.gradient_steps)
 
+    def named_parameters(self):
+        """The trained weights (agent network and mixer), for the trainer's finiteness check."""
+        yield from self.model.named_parameters(prefix="model")
+        yield from self.mixer.named_parameters(prefix="mixer")
+
     # ------------------------------------------------------------------ state
     def modules(self) -> dict[str, nn.Module]:
         return {"model": self.model, "mixer": self.mixer, "target_model": self.target_model,

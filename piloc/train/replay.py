@@ -11,11 +11,12 @@ successor-pairs would need twice the memory.
 
 The one transition without a stored successor is the last step of an
 episode cut by the step limit (``truncated``): its final observation went to
-``info["final"]``, not into the next row. Such a transition, and every
-n-step window that runs into one before the episode terminates, is never
-sampled. That leaves out one transition per truncated episode and keeps
-bootstrapping exact; terminated windows need no successor (they do not
-bootstrap).
+``info["final"]``, not into the next row. Such a transition is never
+sampled; an n-step window that would run into it stops just before it and
+bootstraps from its observation (which is stored, and belongs to the same
+episode). That leaves out one transition per truncated episode and keeps
+bootstrapping exact; a window that reaches a termination ends there and
+does not bootstrap.
 
 Why not TorchRL's ``ReplayBuffer``: its storages keep whole transitions
 (with ``next`` observations, doubling the memory of the largest entries,
@@ -128,8 +129,9 @@ class ReplayBuffer:
         """``size`` transitions drawn uniformly (with replacement) from the valid ones, with n-step targets.
 
         A window starts at row ``t`` of environment ``b`` and runs until the
-        episode terminates or ``n_step`` steps pass; it is valid when it is
-        not cut by a truncation first and its successor row is stored.
+        episode terminates, ``n_step`` steps pass, or the next row is a
+        truncated episode's last step; it is valid unless row ``t`` itself is
+        one (module doc).
         """
         if n_step < 1:
             raise ValueError(f"n_step={n_step} is not allowed; give an integer >= 1")
@@ -143,8 +145,7 @@ class ReplayBuffer:
         while needed > 0:  # rejection sampling; invalid windows are rare (one per truncated episode)
             draws += 1
             if draws > 64:
-                raise ValueError(f"no valid {n_step}-step window found: every window held runs into a truncated "
-                                 "episode end (are episodes shorter than n_step?)")
+                raise ValueError("no valid window found: every row held is a truncated episode's last step")
             age = torch.randint(starts_available, (2 * needed,), generator=self.generator)
             env = torch.randint(self.batch_size, (2 * needed,), generator=self.generator)
             keep = self._valid(oldest + age, env, n_step)
@@ -159,27 +160,25 @@ class ReplayBuffer:
         return absolute % self.capacity
 
     def _valid(self, start: torch.Tensor, env: torch.Tensor, n_step: int) -> torch.Tensor:
-        """bool [K]: no truncation in the window before it terminates."""
-        alive = torch.ones_like(start, dtype=torch.bool)
-        valid = torch.ones_like(start, dtype=torch.bool)
-        for k in range(n_step):
-            rows = self._rows(start + k)
-            valid &= ~(alive & self.truncated[rows, env])
-            alive &= ~self.terminated[rows, env]
-        return valid
+        """bool [K]: the window's first step has a stored successor (it is not a truncated episode's last)."""
+        return ~self.truncated[self._rows(start), env]
 
     def _window(self, start: torch.Tensor, env: torch.Tensor, n_step: int, gamma: float) -> Batch:
         returns = torch.zeros((start.numel(), self.n_agents))
-        alive = torch.ones(start.numel(), dtype=torch.bool)
+        running = torch.ones(start.numel(), dtype=torch.bool)   # the window is still collecting rewards
+        ended = torch.zeros(start.numel(), dtype=torch.bool)    # it reached a termination
         length = torch.zeros(start.numel(), dtype=torch.int64)
         for k in range(n_step):
             rows = self._rows(start + k)
-            returns += (gamma ** k) * alive[:, None] * self.rewards[rows, env]
-            length += alive
-            alive &= ~self.terminated[rows, env]
+            if k:  # stop before a truncated episode's last step: its successor is not stored
+                running &= ~self.truncated[rows, env]
+            returns += (gamma ** k) * running[:, None] * self.rewards[rows, env]
+            length += running
+            ended |= running & self.terminated[rows, env]
+            running &= ~self.terminated[rows, env]
         first, successor = self._rows(start), self._rows(start + length)
-        discount = torch.where(alive, torch.tensor(gamma, dtype=torch.float64) ** length.double(),
-                               torch.zeros((), dtype=torch.float64)).float()
+        discount = torch.where(ended, torch.zeros((), dtype=torch.float64),
+                               torch.tensor(gamma, dtype=torch.float64) ** length.double()).float()
         return Batch(
             observation={key: value[first, env] for key, value in self.observation.items()},
             actions=self.actions[first, env].long(), returns=returns, discount=discount,
@@ -204,8 +203,9 @@ class ReplayBuffer:
         order = self._rows(torch.arange(self.rows_written - held, self.rows_written))
         return {
             "capacity": self.capacity, "rows_written": self.rows_written,
-            "observation": {key: value[order].clone() for key, value in self.observation.items()},
-            **{name: getattr(self, name)[order].clone()
+            # Indexing copies once; no second copy of a multi-GB ring.
+            "observation": {key: value[order] for key, value in self.observation.items()},
+            **{name: getattr(self, name)[order]
                for name in ("actions", "rewards", "terminated", "truncated", "found", "steps")},
             "generator": self.generator.get_state(),
         }
