@@ -114,11 +114,15 @@ def test_scalability_runs_each_team_size(tmp_path, monkeypatch):
 def test_scalability_evaluates_the_shipped_policy_at_each_team_size(tmp_path):
     from piloc.studies.common import POLICY_DIR
 
-    assert (POLICY_DIR / "piloc.pt").is_file()
+    assert (POLICY_DIR / "piloc.pt").is_file() and (POLICY_DIR / "piloc-3agents.pt").is_file()
     out = tmp_path / "scalability"
     assert piloc("scalability", *TINY, "--agents", "2,3", "--workers", "1", "--out", str(out)) == 0
     runs = sorted(p.name for p in (out / "runs").iterdir())
-    assert runs == ["agents2-frontier-s0", "agents2-learned-s0", "agents3-frontier-s0", "agents3-learned-s0"]
+    # The 2-agent policy at both sizes, and the policy trained for 3 agents at 3.
+    assert runs == ["agents2-frontier-s0", "agents2-learned-s0", "agents3-frontier-s0", "agents3-learned-s0",
+                    "agents3-trained-s0"]
+    text = (out / "results.md").read_text()
+    assert "policy for N trained for" in text and " M steps" not in text and "M steps," in text
 
 
 def test_comm_sweep_runs_without_a_checkpoint_and_counts_messages(tmp_path):

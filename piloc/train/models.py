@@ -10,7 +10,8 @@ checkpoint policy and the benchmarks use:
 * ``logits(grid, pheromone)`` and ``value(grid, pheromone, state, scalars)``
   on raw observations;
 * ``actor`` and ``critic`` submodules (each with its own optimiser group and
-  gradient clip), and ``critic.reads_state`` / ``reads_state``.
+  gradient clip), and ``critic.reads_state`` / ``reads_state``;
+* ``window``: the pheromone window side the model reads, or None.
 """
 
 from __future__ import annotations

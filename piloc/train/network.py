@@ -425,6 +425,8 @@ class ActorCritic(nn.Module):
         cfg.validate()
         size = grid_shape[-1]
         self.cfg = cfg
+        #: The pheromone window side l, or None without a pheromone observation (as the egocentric model has it).
+        self.window = window
         self.actor = Actor(size, window, pheromone_scale, cfg.paper)
         self.critic = Critic(size, window, pheromone_scale, cfg)
 
