@@ -27,8 +27,10 @@ did. ``PILOC_BOUND_LAUNCH=1`` turns it on, guarded three ways:
 Where it does not bind (the default, another version, a failed probe, a
 backend that copies arrays in and out at each launch) the public call path
 runs, and results never depend on which path ran (``tests/test_sim_launch.py``).
-The public path costs about half a millisecond more per launch (one or two
-per step): a few percent of a step at B = 1024, about 1% of training. Tensors bound at fixed positions must keep
+The public path costs more per step: on a 2-core 2.0 GHz Xeon, `piloc bench
+sim` measured the bare step at 11.7 ms with public launches and 9.2 ms bound
+at B = 1024 (175 k against 223 k agent-steps/s), and training's simulator
+share at 1.9% against 1.2% (docs/explanation/performance.md). Tensors bound at fixed positions must keep
 their storage: the simulator exposes them as read-only attributes.
 """
 
