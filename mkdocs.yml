@@ -97,6 +97,7 @@ nav:
           - piloc.sim.reward: reference/api/sim-reward.md
           - piloc.sim.search: reference/api/sim-search.md
           - piloc.sim.config: reference/api/sim-config.md
+          - piloc.sim.grids: reference/api/sim-grids.md
           - piloc.sim.hashing: reference/api/sim-hashing.md
           - piloc.sim.launch: reference/api/sim-launch.md
           - piloc.maps: reference/api/maps.md

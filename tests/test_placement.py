@@ -8,7 +8,7 @@ from piloc.env.build import make_env
 from piloc.sim import kernels as K
 from piloc.sim.config import WorldConfig
 
-SIDE, BATCH, RESETS = 20, 25_000, 4
+SIDE, BATCH, RESETS = 20, 2_000, 50
 
 
 def placements():

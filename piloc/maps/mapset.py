@@ -13,31 +13,11 @@ from typing import Sequence
 
 import numpy as np
 
+from piloc.sim.grids import as_bool
+
 
 class MapError(ValueError):
     """A map is malformed or unusable; the message names the map."""
-
-
-def as_bool(grids: np.ndarray, name: str) -> np.ndarray:
-    """``grids`` (one map or a stack) as bool, accepting 0/1 numbers and nothing else.
-
-    A grid read from text or an image may hold 0 and 1 as numbers; any other
-    value (2, 0.5, NaN) is refused rather than thresholded, which would hide
-    a wrong conversion (NaN would read as free).
-
-    Raises:
-        MapError naming ``name`` and the first value that is not 0 or 1.
-    """
-    if grids.dtype == bool:
-        return grids
-    if grids.dtype.kind not in "iuf" or not np.isin(grids, (0, 1)).all():
-        odd = grids.reshape(-1)[~np.isin(grids.reshape(-1), (0, 1))][:1] if grids.dtype.kind in "iuf" else []
-        found = f" (for example {odd[0].item()!r})" if len(odd) else ""
-        raise MapError(
-            f"map {name!r}: grid has dtype {grids.dtype} with values other than 0 and 1{found}; "
-            "a map must be bool (True = free) or hold only 0 and 1"
-        )
-    return grids.astype(bool)
 
 
 def validate_grid(grid: np.ndarray, name: str, size: int | None = None, min_free: int = 1) -> np.ndarray:
@@ -61,7 +41,7 @@ def validate_grid(grid: np.ndarray, name: str, size: int | None = None, min_free
     grid = np.asarray(grid)
     if grid.ndim != 2 or grid.shape[0] != grid.shape[1]:
         raise MapError(f"map {name!r}: grid has shape {grid.shape}; a map must be a 2-D square N x N grid")
-    grid = as_bool(grid, name)
+    grid = as_bool(grid, name, MapError)
     if size is not None and grid.shape[0] != size:
         raise MapError(f"map {name!r}: grid is {grid.shape[0]}x{grid.shape[1]}; this batch needs {size}x{size}")
     free = int(np.count_nonzero(grid))

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import torch
 
-from piloc.maps.mapset import as_bool
 from piloc.sim import kernels as K
 from piloc.sim import reward as R
 from piloc.sim.backend import compiled, start_taichi
 from piloc.sim.config import WorldConfig
+from piloc.sim.grids import as_bool
 from piloc.sim.launch import BoundKernel
 from piloc.sim.los import sight_masks, sight_table
 
