@@ -13,8 +13,8 @@ def as_bool(grids: np.ndarray, name: str, error: type[ValueError] = ValueError) 
     a wrong conversion (NaN would read as free).
 
     Raises:
-        ``error`` (a ValueError; the map loaders pass their MapError) naming
-        ``name`` and the first value that is not 0 or 1.
+        ValueError: (or the ``error`` subclass given; the map loaders pass
+            their MapError) naming ``name`` and the first value that is not 0 or 1.
     """
     if grids.dtype == bool:
         return grids

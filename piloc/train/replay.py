@@ -100,10 +100,12 @@ class ReplayBuffer:
 
         Args:
             observation: the env's observation dict the ``actions`` were chosen on.
-            actions: int [B, U] in 0..3; rewards: float32 [B, U];
-            terminated, truncated: bool [B] of the step;
-            found, steps: int [B], the episode's targets found and steps taken
-                when ``observation`` was made.
+            actions: int [B, U] in 0..3.
+            rewards: float32 [B, U].
+            terminated: bool [B], whether the step ended the episode.
+            truncated: bool [B], whether the step hit the time limit.
+            found: int [B], the episode's targets found when ``observation`` was made.
+            steps: int [B], the episode's steps taken when ``observation`` was made.
         """
         row = self.rows_written % self.capacity
         for key, stored in self.observation.items():
