@@ -6,7 +6,8 @@ module                 commands
 ``cli.main_job``       ``piloc main``
 ``cli.config``         ``piloc plugins``, ``piloc config show|list``
 ``cli.maps``           ``piloc maps ...``
-``cli.train``          ``piloc train``, ``piloc train-curve``, ``piloc ship-policy``
+``cli.train``          ``piloc train``, ``piloc train-curve``, ``piloc ship-policy``,
+                       ``piloc convert-file``, ``piloc verify-file``
 ``cli.eval``           ``piloc eval``, ``piloc render``
 ``cli.experiment``     ``piloc experiment comparison|ablation|scalability|comm-sweep``
 ``cli.render``         ``piloc render-env``

@@ -50,7 +50,7 @@ def _build(args: argparse.Namespace) -> int:
     write_archive(source, out, workers=args.workers)
     elapsed = time.perf_counter() - started
     data = out.read_bytes()
-    decoded = read_archive(data)
+    decoded = read_archive(data, str(out))
     counts = ", ".join(f"{len(decoded[split]['names'])} {split}" for split in SPLITS)
     print(f"wrote {out} ({len(data):,} bytes; {counts} maps) in {elapsed:.1f} s")
     return 0

@@ -134,7 +134,38 @@ def _ship(args: argparse.Namespace) -> int:
     return 0
 
 
+def _convert(args: argparse.Namespace) -> int:
+    from piloc.train.checkpoints import convert_file, load_verified
+
+    for source in args.files:
+        written, kind = convert_file(source, args.out if len(args.files) == 1 else None)
+        load_verified(written, (kind,))
+        print(f"converted {source} -> {written} ({kind}, verified)")
+    return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    import torch
+
+    from piloc.train.checkpoints import HEADER_KEY, load_verified
+
+    for path in args.files:
+        load_verified(path)
+        header = torch.load(path, map_location="cpu", weights_only=True)[HEADER_KEY]
+        print(f"{path}: ok ({header['kind']}, sha256 {header['sha256'][:16]}...)")
+    return 0
+
+
 def add_commands(subparsers) -> None:
+    convert = subparsers.add_parser(
+        "convert-file", help="rewrite checkpoints or policies an older piloc wrote in the verified format "
+                             "(unpickles them: only for files you trust)")
+    convert.add_argument("files", nargs="+", help="old-format .pt files; each is rewritten in place")
+    convert.add_argument("--out", default=None, help="where to write (only with one file; default: in place)")
+    convert.set_defaults(handler=_convert)
+    verify = subparsers.add_parser("verify-file", help="check checkpoints or policies against their checksums")
+    verify.add_argument("files", nargs="+", help=".pt files")
+    verify.set_defaults(handler=_verify)
     ship = subparsers.add_parser("ship-policy", help="copy a run's policy, config, metrics and curve into a "
                                                      "policies folder (piloc/policies layout)")
     ship.add_argument("run_dir", help="run folder")

@@ -41,6 +41,11 @@ __all__ = [
 ]
 
 ARCHIVE_NAME = "dungeon-maps.npz"
+#: :func:`piloc.maps.archive.archive_digest` of the shipped archive: a copy that
+#: does not match was altered or damaged after it was built.
+ARCHIVE_SHA256 = "570e15540431fe45d42a7ca99e98f369cca45f5e4648d7879f8880e3d639fda9"
+RESTORE_HINT = ("restore it: piloc maps build --source DIR (DIR holds the dungeon train/ and test/ PNG folders), "
+                "or reinstall piloc")
 
 
 def shipped_archive_path():
@@ -50,7 +55,18 @@ def shipped_archive_path():
 
 @functools.lru_cache(maxsize=1)
 def _shipped_archive() -> dict:
-    return read_archive(shipped_archive_path().read_bytes())
+    """The shipped archive, decoded after checking it against :data:`ARCHIVE_SHA256`.
+
+    Raises:
+        MapError: when the file is missing or does not verify, naming it and how to restore it.
+    """
+    path = shipped_archive_path()
+    if not path.is_file():
+        raise MapError(f"the shipped map archive {path} is missing; {RESTORE_HINT}")
+    try:
+        return read_archive(path.read_bytes(), str(path), ARCHIVE_SHA256)
+    except MapError as error:
+        raise MapError(f"{error}; {RESTORE_HINT}") from None
 
 
 @functools.lru_cache(maxsize=8)

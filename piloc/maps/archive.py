@@ -13,6 +13,10 @@ Layout (entries in this order; each a ``.npy`` array):
   before centring, so that :func:`recentre` can place a map in another size
   exactly as a fresh conversion would.
 
+Reading checks each entry's CRC-32 and, for the shipped file, a content
+digest recorded in the package (:func:`archive_digest`); a damaged file is a
+:class:`MapError` naming it.
+
 The zip is written by hand, not by ``np.savez``: fixed entry times, order,
 permissions and compression level make a rebuild give the same bytes, which
 ``piloc maps check`` relies on. ``np.load`` reads it like any ``.npz``.
@@ -21,9 +25,11 @@ permissions and compression level make a rebuild give the same bytes, which
 from __future__ import annotations
 
 import functools
+import hashlib
 import io
 import re
 import zipfile
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -165,24 +171,77 @@ def write_archive(dataset_dir: str | Path, out_path: str | Path, size: int = 60,
     return out_path
 
 
-def read_archive(data: bytes) -> dict[str, dict[str, np.ndarray]]:
-    """Decode archive bytes.
+def archive_digest(data: bytes, source: str = "archive") -> str:
+    """Hex sha256 of an archive's content: each entry's name and uncompressed bytes, in order.
+
+    A digest of the content rather than of the zip's bytes, so that a rebuild
+    whose zlib compresses differently still matches.
+
+    Raises:
+        MapError: when ``data`` is not a readable archive, naming ``source``.
+    """
+    digest = hashlib.sha256()
+    for name, entry in _entries(data, source).items():
+        digest.update(f"{name}:{len(entry)};".encode())
+        digest.update(entry)
+    return digest.hexdigest()
+
+
+def _entries(data: bytes, source: str) -> dict[str, bytes]:
+    """Every entry of the archive zip, uncompressed (each checked against its CRC-32)."""
+    if not data:
+        raise MapError(f"{source} is empty (0 bytes)")
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            return {info.filename: archive.read(info) for info in archive.infolist()}
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as error:
+        raise MapError(f"{source} is damaged or truncated ({len(data):,} bytes; {error})") from None
+
+
+def read_archive(data: bytes, source: str = "archive", expected_sha256: str | None = None) -> dict[str, dict[str, np.ndarray]]:
+    """Decode archive bytes, checking every entry's CRC-32 and, when given, the content digest.
+
+    Args:
+        data: the archive file's bytes.
+        source: what to call it in errors (its path).
+        expected_sha256: the :func:`archive_digest` it must have (the shipped
+            archive's is recorded in :mod:`piloc.maps`).
 
     Returns:
         ``{split: {"names": [M] str, "grids": [M, N, N] bool, "shapes": [M, 2] int16}}``
         plus ``"size"``: the stored ``N`` (an int).
+
+    Raises:
+        MapError: for an empty, truncated, altered or foreign file, naming ``source``.
     """
-    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-        version = int(npz["format_version"])
-        if version != FORMAT_VERSION:
-            raise MapError(f"dungeon archive has format_version {version}; this piloc reads version {FORMAT_VERSION}")
-        size = int(npz["size"])
-        decoded: dict = {"size": size}
-        for split in SPLITS:
-            names = npz[f"{split}_names"]
-            packed = npz[f"{split}_grids"]
-            grids = np.unpackbits(packed, axis=1, count=size * size).reshape(len(names), size, size).astype(bool)
-            decoded[split] = {"names": names, "grids": grids, "shapes": npz[f"{split}_shapes"]}
+    entries = _entries(data, source)
+    if expected_sha256 is not None:
+        digest = archive_digest(data, source)
+        if digest != expected_sha256:
+            raise MapError(f"{source} does not match the checksum recorded in piloc (sha256 {digest[:12]}..., "
+                           f"expected {expected_sha256[:12]}...): the file was altered or damaged")
+
+    def array(name: str) -> np.ndarray:
+        entry = entries.get(f"{name}.npy")
+        if entry is None:
+            raise MapError(f"{source} is not a piloc map archive: it has no {name}.npy entry")
+        try:
+            return np.lib.format.read_array(io.BytesIO(entry), allow_pickle=False)
+        except (ValueError, EOFError, OSError) as error:
+            raise MapError(f"{source}: entry {name}.npy is not a readable array ({error})") from None
+
+    version = int(array("format_version"))
+    if version != FORMAT_VERSION:
+        raise MapError(f"{source} has format_version {version}; this piloc reads version {FORMAT_VERSION}")
+    size = int(array("size"))
+    decoded: dict = {"size": size}
+    for split in SPLITS:
+        names, packed, shapes = array(f"{split}_names"), array(f"{split}_grids"), array(f"{split}_shapes")
+        if packed.ndim != 2 or len(packed) != len(names) or shapes.shape != (len(names), 2):
+            raise MapError(f"{source}: the {split} entries disagree ({len(names)} names, grids {packed.shape}, "
+                           f"shapes {shapes.shape})")
+        grids = np.unpackbits(packed, axis=1, count=size * size).reshape(len(names), size, size).astype(bool)
+        decoded[split] = {"names": names, "grids": grids, "shapes": shapes}
     return decoded
 
 

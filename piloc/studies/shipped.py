@@ -66,12 +66,12 @@ def training_record(policy_path) -> dict | None:
     """
     import csv
 
-    import torch
+    from piloc.train.checkpoints import load_verified
 
     path = Path(policy_path)
     try:
-        update = torch.load(path, map_location="cpu", weights_only=True)["network"].get("update")
-    except Exception:  # an unreadable file is reported by the evaluation itself
+        update = load_verified(path)["network"].get("update")
+    except (OSError, ValueError, KeyError, AttributeError):  # an unreadable file is reported by the evaluation itself
         return None
     for metrics in (path.with_name(f"{path.stem}-metrics.csv"), path.with_name("metrics.csv")):
         if update is None or not metrics.is_file():

@@ -15,7 +15,9 @@ A run folder holds ``config.yaml`` (the resolved train and world config),
 ``share_*`` timings count this process only), ``tb/`` (TensorBoard, the
 same scalars), ``checkpoint.pt`` (everything needed to resume) and
 ``policy.pt`` (the network alone, for ``piloc.train.policy.load_policy``),
-both the latest, written atomically.
+both the latest, written atomically, plus ``checkpoint-previous.pt`` (the
+one before) and ``policy-best.pt`` (the best by validation). Every ``.pt``
+file carries a checksum and is verified on load (:mod:`piloc.train.checkpoints`).
 
 Multi-agent conventions:
 
@@ -41,7 +43,6 @@ import copy
 import csv
 import dataclasses
 import math
-import os
 import random
 import time
 from collections import deque
@@ -54,6 +55,13 @@ import torch.nn.functional as F
 from omegaconf import OmegaConf
 
 from piloc.sim.config import WorldConfig
+from piloc.train.checkpoints import (
+    capture_rng,
+    load_verified,
+    restore_rng,
+    save_checkpoint,
+    save_verified,
+)
 from piloc.train.config import TrainConfig
 from piloc.train.egocentric import critic_scalars
 from piloc.train.models import build_model, model_info
@@ -226,22 +234,6 @@ def load_env_state_dict(env, state: dict) -> None:
 
 
 # ============================================================ checkpoints
-def save_atomic(obj, path: Path) -> None:
-    """torch.save to a temporary file in the same folder, fsync, then rename over ``path``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as handle:
-        torch.save(obj, handle)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    directory = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(directory)
-    finally:
-        os.close(directory)
-
-
 # ============================================================ run folder and logging
 def run_config_yaml(train_cfg: TrainConfig, world_cfg: WorldConfig) -> str:
     """The resolved config of a run, as written to ``config.yaml``."""
@@ -506,7 +498,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     obs = env.reset(seed=cfg.seed)
     B, U = env.batch_size, env.n_agents
     model = build_model(cfg.network, obs, world.pheromone_max)
-    checkpoint = torch.load(checkpoint_path, weights_only=False) if resume else None
+    checkpoint = load_verified(checkpoint_path, ("checkpoint",)) if resume else None
     precision = resolve_precision(cfg.precision)
     if checkpoint is not None and cfg.precision == "auto":
         # Resume exactly: keep the arithmetic the run started with, wherever it resumes.
@@ -525,11 +517,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         value_norm.load_state_dict(checkpoint["value_norm"])
         curriculum.load_state_dict(checkpoint["curriculum"])
         load_env_state_dict(env, checkpoint["env"])
-        rng = checkpoint["rng"]
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
-        random.setstate(rng["python"])
-        sampler.set_state(rng["sampler"])
+        restore_rng(checkpoint["rng"], sampler)
         update = start_update = checkpoint["update"]
         if checkpoint.get("best_validation") is not None:
             best_validation = ValidationResult(**checkpoint["best_validation"])
@@ -710,8 +698,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 validation_seconds += validation.seconds
                 if validation.better_than(best_validation):
                     best_validation = validation
-                    save_atomic(policy_file(model, dict(network_info, validation=validation.to_dict(),
-                                                        update=update)), run_dir / BEST_POLICY_NAME)
+                    save_verified(policy_file(model, dict(network_info, validation=validation.to_dict(),
+                                                          update=update)), run_dir / BEST_POLICY_NAME, "policy")
                 if bar is not None:
                     bar.write(f"update {update}: validation SR {validation.success_rate:.3f}, "
                               f"AS {validation.average_steps:.1f} (best SR {best_validation.success_rate:.3f}, "
@@ -761,19 +749,18 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 bar.write(f"update {update}: train.time_limit_minutes={cfg.time_limit_minutes} reached; stopping")
             finished = finished or out_of_time
             if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
-                save_atomic({
+                save_checkpoint({
                     "update": update, "env_steps": env_steps,
                     "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                     "value_norm": value_norm.state_dict(), "curriculum": curriculum.state_dict(),
                     "env": env_state_dict(env),
-                    "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                            "python": random.getstate(), "sampler": sampler.get_state()},
+                    "rng": capture_rng(sampler),
                     "network": network_info,
                     "best_validation": None if best_validation is None else best_validation.to_dict(),
                     "wall_time": wall_before + time.perf_counter() - wall_start,
                     "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
                 }, checkpoint_path)
-                save_atomic(policy_file(model, network_info), run_dir / POLICY_NAME)
+                save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
                 last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
             if bar is not None:
                 bar.update(1)

@@ -37,6 +37,13 @@ import numpy as np
 import torch
 
 from piloc.sim.config import WorldConfig
+from piloc.train.checkpoints import (
+    capture_rng,
+    load_verified,
+    restore_rng,
+    save_checkpoint,
+    save_verified,
+)
 from piloc.train.config import TrainConfig
 from piloc.train.mappo import (
     BEST_POLICY_NAME,
@@ -49,7 +56,6 @@ from piloc.train.mappo import (
     default_env_factory,
     env_state_dict,
     load_env_state_dict,
-    save_atomic,
 )
 from piloc.train.models import build_model, model_info
 from piloc.train.policy import policy_file
@@ -122,17 +128,13 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
 
     update = start_update = 0
     best_validation: ValidationResult | None = None
-    checkpoint = torch.load(checkpoint_path, weights_only=False) if resume else None
+    checkpoint = load_verified(checkpoint_path, ("checkpoint",)) if resume else None
     if checkpoint is not None:
         learner.load_state_dict(checkpoint["learner"])
         buffer.load_state_dict(checkpoint["replay"])
         curriculum.load_state_dict(checkpoint["curriculum"])
         load_env_state_dict(env, checkpoint["env"])
-        rng = checkpoint["rng"]
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
-        random.setstate(rng["python"])
-        sampler.set_state(rng["sampler"])
+        restore_rng(checkpoint["rng"], sampler)
         update = start_update = checkpoint["update"]
         if checkpoint.get("best_validation") is not None:
             best_validation = ValidationResult(**checkpoint["best_validation"])
@@ -215,8 +217,8 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                 validation_seconds += validation.seconds
                 if validation.better_than(best_validation):
                     best_validation = validation
-                    save_atomic(policy_file(model, dict(network_info, validation=validation.to_dict(),
-                                                        update=update)), run_dir / BEST_POLICY_NAME)
+                    save_verified(policy_file(model, dict(network_info, validation=validation.to_dict(),
+                                                          update=update)), run_dir / BEST_POLICY_NAME, "policy")
 
             # ============================================================ log
             env_steps = update * cfg.steps_per_update
@@ -257,18 +259,17 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
             # ============================================================ checkpoint
             finished = (cfg.curriculum and cfg.stop_at_curriculum_end and curriculum.finished) or out_of_time
             if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
-                save_atomic({
+                save_checkpoint({
                     "update": update, "env_steps": env_steps, "algo": cfg.algo,
                     "model": model.state_dict(), "network": network_info,
                     "learner": learner.state_dict(), "replay": buffer.state_dict(),
                     "curriculum": curriculum.state_dict(), "env": env_state_dict(env),
-                    "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                            "python": random.getstate(), "sampler": sampler.get_state()},
+                    "rng": capture_rng(sampler),
                     "best_validation": None if best_validation is None else best_validation.to_dict(),
                     "wall_time": wall_before + time.perf_counter() - wall_start,
                     "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
                 }, checkpoint_path)
-                save_atomic(policy_file(model, network_info), run_dir / POLICY_NAME)
+                save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
                 last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
             if bar is not None:
                 bar.update(1)

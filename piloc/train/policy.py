@@ -1,5 +1,7 @@
 """Trained policies for evaluation: load a run's ``policy.pt`` (or ``checkpoint.pt``) and act.
 
+Every file is verified on load (:mod:`piloc.train.checkpoints`).
+
 The evaluator's contract (``piloc.eval.policies``): ``load_policy(path)``
 returns an object with ``act(observation, deterministic) -> int64 [B, U]``.
 Only the actor acts; agents decide from their own observation (decentralised
@@ -13,6 +15,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from piloc.train.checkpoints import DamagedFileError, load_verified, save_verified
 from piloc.train.models import model_from_info
 
 
@@ -34,9 +37,9 @@ def load_model(path, map_location: str = "cpu") -> nn.Module:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no policy file at {path}; a run folder holds policy.pt and checkpoint.pt")
-    saved = torch.load(path, map_location=map_location, weights_only=False)
-    if not isinstance(saved, dict) or "network" not in saved or "model" not in saved:
-        raise ValueError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
+    saved = load_verified(path, map_location=map_location)
+    if "network" not in saved or "model" not in saved:
+        raise DamagedFileError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
     model = model_from_info(saved["network"])
     if saved.get("parts", ["actor", "critic"]) == ["actor"]:
         missing, unexpected = model.load_state_dict(saved["model"], strict=False)
@@ -52,13 +55,11 @@ def load_model(path, map_location: str = "cpu") -> nn.Module:
 
 def export_policy(source, destination) -> Path:
     """Write the actor of a ``policy.pt`` / ``checkpoint.pt`` as an actor-only policy file (atomically)."""
-    from piloc.train.mappo import save_atomic
-
-    saved = torch.load(Path(source), map_location="cpu", weights_only=False)
+    saved = load_verified(source)
     model = load_model(source)
     destination = Path(destination)
     destination.parent.mkdir(parents=True, exist_ok=True)
-    save_atomic(policy_file(model, saved["network"], actor_only=True), destination)
+    save_verified(policy_file(model, saved["network"], actor_only=True), destination, "policy")
     return destination
 
 
