@@ -113,6 +113,7 @@ nav:
           - piloc.train.view_kernels: reference/api/train-view_kernels.md
           - piloc.train.validation: reference/api/train-validation.md
           - piloc.train.policy: reference/api/train-policy.md
+          - piloc.train.checkpoints: reference/api/train-checkpoints.md
           - piloc.train.ship: reference/api/train-ship.md
           - piloc.train.quality: reference/api/train-quality.md
           - piloc.train.offpolicy: reference/api/train-offpolicy.md
