@@ -401,6 +401,10 @@ class PilocEnv:
             raise ValueError(f"actions must be an integer tensor of shape {expected}, got dtype {actions.dtype}")
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions must have shape {expected} (envs, agents), got {tuple(actions.shape)}")
+        if actions.dtype in (torch.uint16, torch.uint32, torch.uint64):
+            # torch has few kernels for these (no aminmax); any value above 3 stays above 3 in int64,
+            # except uint64 ones past 2^63, which wrap negative and are refused as well.
+            actions = actions.to(torch.int64)
         lowest, highest = torch.aminmax(actions)  # one pass, not three
         if int(lowest) < 0 or int(highest) > 3:
             bad = actions[(actions < 0) | (actions > 3)][0].item()
