@@ -187,6 +187,40 @@ def test_pheromone_ablation_drops_the_window_from_spaces_and_observations(maps):
     obs, _ = ablated.reset(seed=0)
     obs = ablated.step({agent: 0 for agent in ablated.agents})[0]
     for agent in ablated.possible_agents:
-        assert list(ablated.observation_space(agent).keys()) == ["grid"]
-        assert list(obs[agent]) == ["grid"]
+        assert sorted(ablated.observation_space(agent).keys()) == ["action_mask", "grid"]
+        assert sorted(obs[agent]) == ["action_mask", "grid"]
         assert ablated.observation_space(agent).contains(obs[agent])
+
+
+def test_the_action_mask_refuses_exactly_the_moves_into_known_walls_or_off_the_grid(env):
+    from piloc.sim.kernels import CODE_OBSTACLE, MOVE_COLS, MOVE_ROWS
+
+    obs, _ = env.reset(seed=3)
+    refused = 0
+    for _ in range(MAX_STEPS - 1):
+        for i, agent in enumerate(env.agents):
+            grid, mask = obs[agent]["grid"], obs[agent]["action_mask"]
+            assert mask.dtype == np.int8 and mask.shape == (4,)
+            row, col = map(int, np.unravel_index(grid[2].argmax(), grid[2].shape))
+            n = grid.shape[-1]
+            for move in range(4):
+                r, c = row + MOVE_ROWS[move], col + MOVE_COLS[move]
+                blocked = not (0 <= r < n and 0 <= c < n) or grid[0, r, c] == CODE_OBSTACLE
+                assert mask[move] == (0 if blocked else 1), (agent, move)
+                refused += blocked
+        obs = env.step({agent: (i + _) % 4 for i, agent in enumerate(env.agents)})[0]
+    assert refused > 0, "the walk met walls, so the mask refused some moves"
+
+
+def test_infos_hold_the_same_keys_from_reset_to_the_episode_end(env):
+    _, infos = env.reset(seed=1)
+    keys = {agent: set(info) for agent, info in infos.items()}
+    assert keys["agent_0"] == {"targets_found", "episode_return", "episode_length"}
+    returns = dict.fromkeys(env.possible_agents, 0.0)
+    while env.agents:
+        _, rewards, _, _, infos = env.step({agent: 1 for agent in env.agents})
+        for agent, info in infos.items():
+            assert set(info) == keys[agent]
+            returns[agent] += rewards[agent]
+            assert info["episode_return"] == pytest.approx(returns[agent], abs=1e-4)
+    assert all(info["episode_length"] == MAX_STEPS for info in infos.values())

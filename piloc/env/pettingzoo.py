@@ -15,10 +15,20 @@ pheromone ceiling:
     - ``pheromone`` float32 [l, l]: the pheromone window, in ``[0, P_max]``
       (the field is clipped at ``P_max`` before it evaporates); absent when
       ``world.pheromone_observation`` is False.
+    - ``action_mask`` int8 [4]: 1 for the moves (left, up, right, down)
+      the agent's own obstacle map allows (:mod:`piloc.env.action_mask`),
+      under the name PettingZoo and TorchRL clients look for. It is advice:
+      a refused move is still legal and counts as a collision.
 * action per agent: an integer in 0..3 (left, up, right, down).
 * reward per agent: a Python float; terminations and truncations: bools,
   the same for every agent (all targets found / step limit reached).
 * ``state()``: uint8 [4, N, N], the global state for a centralised critic.
+* infos per agent hold the same keys from ``reset`` on, so that clients
+  that build an info spec at reset (TorchRL's ``PettingZooWrapper``) can
+  fill it at every step: ``targets_found`` (int), ``episode_return``
+  (float, the agent's return so far), ``episode_length`` (int, steps so
+  far) and, with a fallback planner, ``fallback`` (bool, it drove the
+  agent this step).
 
 Seeding: ``reset(seed=s)`` starts a seed sequence ``s``; its episode ``k``
 (``k = 0`` for that reset, then one more per ``reset(seed=None)``) is played
@@ -38,6 +48,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from piloc.env import PilocEnv
+from piloc.env.action_mask import action_mask, agent_cells
 from piloc.sim import hashing
 from piloc.sim.config import WorldConfig
 
@@ -98,9 +109,11 @@ class PilocParallelEnv(ParallelEnv):
         self._agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
         # The "-ph" ablation (world.pheromone_observation=False) drops the window.
         self._observation_keys = [key for key in ("grid", "pheromone") if key in self.piloc_env.observation]
+        self._observation_keys.append("action_mask")
         boxes = {
             "grid": lambda: spaces.Box(0, 255, (3, n, n), np.uint8),
             "pheromone": lambda: spaces.Box(0.0, float(config.pheromone_max), (side, side), np.float32),
+            "action_mask": lambda: spaces.MultiBinary(len(ACTION_NAMES)),
         }
         # One space object per agent, built once: PettingZoo requires the same
         # object on every call, so that seeding a space sticks.
@@ -150,9 +163,7 @@ class PilocParallelEnv(ParallelEnv):
         self.piloc_env.reset(seed=[episode_seed(root, episode)], map_ids=map_ids)
         self._started = True
         self.agents = list(self.possible_agents)
-        found = int(self.piloc_env.sim.targets_found[0])
-        infos = {agent: {"targets_found": found} for agent in self.agents}
-        return self._observations(), infos
+        return self._observations(), self._infos(self.agents, fallback=None, final=None)
 
     def step(self, actions: dict[str, Any]):
         """Move every live agent one step.
@@ -161,10 +172,9 @@ class PilocParallelEnv(ParallelEnv):
             actions: one action (int in 0..3) per agent in ``self.agents``.
         Returns:
             ``(observations, rewards, terminations, truncations, infos)``,
-            dicts keyed by the agents that acted. When the episode ends,
-            ``self.agents`` becomes empty and each info also holds
-            ``episode_return`` (float) and ``episode_length`` (int); with a
-            fallback planner, ``fallback`` (bool) says it drove the agent.
+            dicts keyed by the agents that acted (infos: see the module doc).
+            When the episode ends, ``self.agents`` becomes empty and the
+            infos' ``episode_return`` and ``episode_length`` are the episode's.
         Raises:
             RuntimeError: before ``reset()`` or after the episode ended.
             ValueError: naming the agent whose action is missing, unknown
@@ -180,17 +190,7 @@ class PilocParallelEnv(ParallelEnv):
         rewards = {agent: float(reward[0, i]) for i, agent in enumerate(acting)}
         terminations = dict.fromkeys(acting, done_terminated)
         truncations = dict.fromkeys(acting, done_truncated)
-        found = int(info["targets_found"][0])
-        infos = {agent: {"targets_found": found} for agent in acting}
-        if "fallback" in info:
-            for i, agent in enumerate(acting):
-                infos[agent]["fallback"] = bool(info["fallback"][0, i])
-        if "final" in info:
-            final = info["final"]
-            length = int(final["episode_length"][0])
-            for i, agent in enumerate(acting):
-                infos[agent]["episode_return"] = float(final["episode_return"][0, i])
-                infos[agent]["episode_length"] = length
+        infos = self._infos(acting, info.get("fallback"), info.get("final"))
         observations = self._observations()
         if done_terminated or done_truncated:
             self.agents = []
@@ -250,8 +250,27 @@ class PilocParallelEnv(ParallelEnv):
             raise ValueError(f"action for {agent} is {value}, out of range; allowed is 0..3 ({allowed})")
         return value
 
+    def _infos(self, agents: list[str], fallback, final) -> dict[str, dict[str, Any]]:
+        """One info dict per agent, with the same keys at every step (module doc)."""
+        env = self.piloc_env
+        found = int(env.sim.targets_found[0])
+        if final is not None:  # the env has reset its running sums; the episode's are in ``final``
+            returns, length = final["episode_return"][0], int(final["episode_length"][0])
+        else:
+            returns, length = env.episode_return[0], int(env.sim.step_count[0])
+        infos = {agent: {"targets_found": found, "episode_return": float(returns[i]), "episode_length": length}
+                 for i, agent in enumerate(agents)}
+        if env.planner is not None:
+            for i, agent in enumerate(agents):
+                infos[agent]["fallback"] = bool(fallback[0, i]) if fallback is not None else False
+        return infos
+
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
-        arrays = {key: self.piloc_env.observation[key][0].cpu().numpy() for key in self._observation_keys}
+        arrays = {key: self.piloc_env.observation[key][0].cpu().numpy()
+                  for key in self._observation_keys if key != "action_mask"}
+        grid = self.piloc_env.observation["grid"][0]
+        rows, cols = agent_cells(grid[:, 2])
+        arrays["action_mask"] = action_mask(grid[:, 0], rows, cols).to(torch.int8).numpy()
         # Copies: the env rewrites these buffers in place on the next step.
         return {agent: {key: array[i].copy() for key, array in arrays.items()}
                 for i, agent in enumerate(self.agents)}

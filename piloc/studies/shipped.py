@@ -29,15 +29,15 @@ COMPARISON = {
 }
 #: The paper row each label is compared with (the paper model is the paper's PILOC).
 PAPER_ROW = {"PILOC (paper model)": "PILOC"}
-#: Figure 6 variants -> file stems. Every variant, the full model included, is
-#: trained for the same budget, so that the figure compares mechanisms and not
-#: training time; ``piloc-ablation`` is the full model at that budget (table
-#: 1's PILOC trained longer).
+#: Figure 6 variants -> file stems, one per training seed. Every variant, the
+#: full model included, is trained for the same budget, so that the figure
+#: compares mechanisms and not training time; ``piloc-ablation`` is the full
+#: model at that budget (table 1's PILOC trained longer), with two more seeds.
 ABLATION = {
     "piloc-com-ph": ("piloc-com-ph",),
     "piloc-ph": ("piloc-ph",),
     "piloc-com": ("piloc-com",),
-    "piloc": ("piloc-ablation",),
+    "piloc": ("piloc-ablation", "piloc-ablation-seed2", "piloc-ablation-seed3"),
 }
 #: Figure 7: team size -> the file stem of the policy trained with that many agents.
 SCALABILITY = {2: "piloc", 3: "piloc-3agents", 4: "piloc-4agents", 5: "piloc-5agents"}
