@@ -81,6 +81,7 @@ nav:
       - Training on a CPU: how-to/train.md
       - Off-policy baselines (QMIX, MASAC): how-to/offpolicy.md
       - Evaluating and the paper's experiments: how-to/evaluate.md
+      - Using piloc from TorchRL: how-to/torchrl.md
   - Reference:
       - Plugin hooks: reference/hooks.md
       - API:

@@ -30,3 +30,20 @@ def test_the_wrapper_checks_its_specs_and_rolls_out_across_episode_ends():
     chosen = group["action_mask"].gather(-1, group["action"].unsqueeze(-1)).squeeze(-1)
     assert chosen.all()
     assert not group["action_mask"].all(), "the mask refused some moves along the walls"
+
+
+def test_the_torchrl_how_to_runs_as_written(capsys):
+    from test_tutorials import DOCS, blocks
+
+    page = DOCS / "how-to" / "torchrl.md"
+    namespace = {"__name__": "__how_to__"}
+    ran = 0
+    for index, (language, _, body) in enumerate(blocks(page)):
+        if language == "python":
+            exec(compile(body, f"{page.name} block {index}", "exec"), namespace)
+            ran += 1
+    assert ran == 3
+    out = capsys.readouterr().out
+    assert "3 episodes ended, after [40, 40, 40] steps" in out
+    assert "every random action was an allowed move: True" in out
+    assert "torch.Size([3, 4, 60, 60]) torch.uint8" in out
