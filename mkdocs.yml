@@ -115,6 +115,7 @@ nav:
           - piloc.train.validation: reference/api/train-validation.md
           - piloc.train.policy: reference/api/train-policy.md
           - piloc.train.checkpoints: reference/api/train-checkpoints.md
+          - piloc.train.loop: reference/api/train-loop.md
           - piloc.train.ship: reference/api/train-ship.md
           - piloc.train.quality: reference/api/train-quality.md
           - piloc.train.offpolicy: reference/api/train-offpolicy.md

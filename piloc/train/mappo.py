@@ -43,7 +43,6 @@ import copy
 import csv
 import dataclasses
 import math
-import random
 import time
 from collections import deque
 from collections.abc import Callable
@@ -56,17 +55,24 @@ from omegaconf import OmegaConf
 
 from piloc.sim.config import WorldConfig
 from piloc.train.checkpoints import (
-    capture_rng,
     load_verified,
-    restore_rng,
     save_checkpoint,
     save_verified,
 )
 from piloc.train.config import TrainConfig
 from piloc.train.egocentric import critic_scalars
+from piloc.train.loop import (
+    last_good_checkpoint,
+    progress_bar,
+    progress_state,
+    restore_progress,
+    save_best_policy,
+    seed_everything,
+    start_env,
+)
 from piloc.train.models import build_model, model_info
 from piloc.train.policy import policy_file
-from piloc.train.validation import ModelPolicy, ValidationResult, Validator
+from piloc.train.validation import ModelPolicy, Validator
 
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
@@ -481,20 +487,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     """The training loop of :func:`train`, after the run folder is checked."""
     checkpoint_path = run_dir / CHECKPOINT_NAME
 
-    # ---------------------------------------------------------------- seeding
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed % 2**32)
-    torch.manual_seed(cfg.seed)
-    sampler = torch.Generator().manual_seed(cfg.seed + 1)  # actions and minibatch order
+    sampler = seed_everything(cfg.seed)  # actions and minibatch order
 
     # ---------------------------------------------------------------- env, network, optimiser
     curriculum = Curriculum(cfg.curriculum_start, cfg.curriculum_increment, cfg.curriculum_max,
                             cfg.curriculum_patience, cfg.curriculum_reset_best)
-    # The env gets its own copy of the world config: the curriculum rewrites its max_steps.
-    env = (env_factory or default_env_factory)(copy.deepcopy(world), cfg.num_envs)
-    if env.batch_size != cfg.num_envs:
-        raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")
-    env.config.max_steps = curriculum.limit if cfg.curriculum else world.max_steps
+    env = start_env(cfg, world, env_factory or default_env_factory, curriculum)
     obs = env.reset(seed=cfg.seed)
     B, U = env.batch_size, env.n_agents
     model = build_model(cfg.network, obs, world.pheromone_max)
@@ -509,21 +507,13 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
     ], eps=cfg.adam_eps)
     value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
-    update, start_update = 0, 0
-    best_validation: ValidationResult | None = None
-    if resume:
+    if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
         value_norm.load_state_dict(checkpoint["value_norm"])
-        curriculum.load_state_dict(checkpoint["curriculum"])
-        load_env_state_dict(env, checkpoint["env"])
-        restore_rng(checkpoint["rng"], sampler)
-        update = start_update = checkpoint["update"]
-        if checkpoint.get("best_validation") is not None:
-            best_validation = ValidationResult(**checkpoint["best_validation"])
-    last_good = "no checkpoint was written yet"
-    if resume:
-        last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
+    progress = restore_progress(checkpoint, checkpoint_path, curriculum, env, sampler)
+    update = start_update = progress.update
+    best_validation, last_good, wall_before = progress.best_validation, progress.last_good, progress.wall_before
     network_info = dict(model_info(cfg.network, obs, world.pheromone_max), precision=precision)
     validator = None
     if cfg.validate_every:
@@ -564,17 +554,11 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
 
     log = RunLog(run_dir, start_update if resume else None)
     total_updates = cfg.total_updates
-    bar = None
-    if cfg.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total_updates, initial=start_update, unit="update", dynamic_ncols=True)
+    bar = progress_bar(cfg.progress, total_updates, start_update)
     recent_returns, recent_success = deque(maxlen=100), deque(maxlen=100)
     window = {"returns": [], "lengths": [], "success": [], "targets": []}
     timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
     validation_seconds = 0.0
-    # Wall time counts across resumes: the checkpoint carries what earlier processes spent.
-    wall_before = checkpoint.get("wall_time", 0.0) if checkpoint is not None else 0.0
     wall_start, row = time.perf_counter(), {}
 
     try:
@@ -698,8 +682,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 validation_seconds += validation.seconds
                 if validation.better_than(best_validation):
                     best_validation = validation
-                    save_verified(policy_file(model, dict(network_info, validation=validation.to_dict(),
-                                                          update=update)), run_dir / BEST_POLICY_NAME, "policy")
+                    save_best_policy(model, network_info, validation, update, run_dir / BEST_POLICY_NAME)
                 if bar is not None:
                     bar.write(f"update {update}: validation SR {validation.success_rate:.3f}, "
                               f"AS {validation.average_steps:.1f} (best SR {best_validation.success_rate:.3f}, "
@@ -750,18 +733,13 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             finished = finished or out_of_time
             if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
                 save_checkpoint({
-                    "update": update, "env_steps": env_steps,
+                    **progress_state(update, env_steps, curriculum, env, sampler, best_validation,
+                                     wall_before + time.perf_counter() - wall_start, cfg, world),
                     "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                    "value_norm": value_norm.state_dict(), "curriculum": curriculum.state_dict(),
-                    "env": env_state_dict(env),
-                    "rng": capture_rng(sampler),
-                    "network": network_info,
-                    "best_validation": None if best_validation is None else best_validation.to_dict(),
-                    "wall_time": wall_before + time.perf_counter() - wall_start,
-                    "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
+                    "value_norm": value_norm.state_dict(), "network": network_info,
                 }, checkpoint_path)
                 save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
-                last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
+                last_good = last_good_checkpoint(checkpoint_path, update)
             if bar is not None:
                 bar.update(1)
             if on_update is not None:

@@ -25,26 +25,30 @@ steps are never replayed (:mod:`piloc.train.replay`).
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
-import random
 import time
 from collections import deque
 from contextlib import nullcontext
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from piloc.sim.config import WorldConfig
 from piloc.train.checkpoints import (
-    capture_rng,
     load_verified,
-    restore_rng,
     save_checkpoint,
     save_verified,
 )
 from piloc.train.config import TrainConfig
+from piloc.train.loop import (
+    last_good_checkpoint,
+    progress_bar,
+    progress_state,
+    restore_progress,
+    save_best_policy,
+    seed_everything,
+    start_env,
+)
 from piloc.train.mappo import (
     BEST_POLICY_NAME,
     CHECKPOINT_NAME,
@@ -54,13 +58,11 @@ from piloc.train.mappo import (
     _check_finite,
     _mean,
     default_env_factory,
-    env_state_dict,
-    load_env_state_dict,
 )
 from piloc.train.models import build_model, model_info
 from piloc.train.policy import policy_file
 from piloc.train.replay import ReplayBuffer
-from piloc.train.validation import ModelPolicy, ValidationResult, Validator
+from piloc.train.validation import ModelPolicy, Validator
 
 METRIC_FIELDS = (
     "update", "env_steps", "agent_steps", "wall_time", "agent_steps_per_s", "samples_per_s",
@@ -101,17 +103,11 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                     validation_env_factory) -> dict:
     """The loop of the module doc; called by :func:`piloc.train.mappo.train` after the run folder is checked."""
     checkpoint_path = run_dir / CHECKPOINT_NAME
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed % 2**32)
-    torch.manual_seed(cfg.seed)
-    sampler = torch.Generator().manual_seed(cfg.seed + 1)  # exploration and action sampling
+    sampler = seed_everything(cfg.seed)  # exploration and action sampling
 
     curriculum = Curriculum(cfg.curriculum_start, cfg.curriculum_increment, cfg.curriculum_max,
                             cfg.curriculum_patience, cfg.curriculum_reset_best)
-    env = (env_factory or default_env_factory)(copy.deepcopy(world), cfg.num_envs)
-    if env.batch_size != cfg.num_envs:
-        raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")
-    env.config.max_steps = curriculum.limit if cfg.curriculum else world.max_steps
+    env = start_env(cfg, world, env_factory or default_env_factory, curriculum)
     if env.planner is not None:
         # A planner replaces some moves inside env.step; the replay would store the policy's
         # moves as if they had been taken, and QMIX would bootstrap on values of refused ones.
@@ -126,20 +122,13 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
     # and the replay, not the network, sets their pace (docs/how-to/train.md).
     network_info = dict(model_info(cfg.network, obs, world.pheromone_max), precision="float32", algo=cfg.algo)
 
-    update = start_update = 0
-    best_validation: ValidationResult | None = None
     checkpoint = load_verified(checkpoint_path, ("checkpoint",)) if resume else None
     if checkpoint is not None:
         learner.load_state_dict(checkpoint["learner"])
         buffer.load_state_dict(checkpoint["replay"])
-        curriculum.load_state_dict(checkpoint["curriculum"])
-        load_env_state_dict(env, checkpoint["env"])
-        restore_rng(checkpoint["rng"], sampler)
-        update = start_update = checkpoint["update"]
-        if checkpoint.get("best_validation") is not None:
-            best_validation = ValidationResult(**checkpoint["best_validation"])
-    last_good = (f"the last good checkpoint is {checkpoint_path} (update {update})" if resume
-                 else "no checkpoint was written yet")
+    progress = restore_progress(checkpoint, checkpoint_path, curriculum, env, sampler)
+    update = start_update = progress.update
+    best_validation, last_good, wall_before = progress.best_validation, progress.last_good, progress.wall_before
     validator = None
     if cfg.validate_every:
         validator = Validator(validation_env_factory(copy.deepcopy(world), cfg.validation_scenarios),
@@ -149,16 +138,11 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
 
     log = RunLog(run_dir, start_update if resume else None, METRIC_FIELDS)
     total_updates, T = cfg.total_updates, cfg.rollout_length
-    bar = None
-    if cfg.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total_updates, initial=start_update, unit="update", dynamic_ncols=True)
+    bar = progress_bar(cfg.progress, total_updates, start_update)
     recent_returns = deque(maxlen=100)
     window = {"returns": [], "lengths": [], "success": [], "targets": []}
     timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
     validation_seconds, samples_trained = 0.0, 0
-    wall_before = checkpoint.get("wall_time", 0.0) if checkpoint is not None else 0.0
     wall_start, row = time.perf_counter(), {}
     try:
         while update < total_updates:
@@ -217,8 +201,7 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                 validation_seconds += validation.seconds
                 if validation.better_than(best_validation):
                     best_validation = validation
-                    save_verified(policy_file(model, dict(network_info, validation=validation.to_dict(),
-                                                          update=update)), run_dir / BEST_POLICY_NAME, "policy")
+                    save_best_policy(model, network_info, validation, update, run_dir / BEST_POLICY_NAME)
 
             # ============================================================ log
             env_steps = update * cfg.steps_per_update
@@ -260,17 +243,13 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
             finished = (cfg.curriculum and cfg.stop_at_curriculum_end and curriculum.finished) or out_of_time
             if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
                 save_checkpoint({
-                    "update": update, "env_steps": env_steps, "algo": cfg.algo,
-                    "model": model.state_dict(), "network": network_info,
+                    **progress_state(update, env_steps, curriculum, env, sampler, best_validation,
+                                     wall_before + time.perf_counter() - wall_start, cfg, world),
+                    "algo": cfg.algo, "model": model.state_dict(), "network": network_info,
                     "learner": learner.state_dict(), "replay": buffer.state_dict(),
-                    "curriculum": curriculum.state_dict(), "env": env_state_dict(env),
-                    "rng": capture_rng(sampler),
-                    "best_validation": None if best_validation is None else best_validation.to_dict(),
-                    "wall_time": wall_before + time.perf_counter() - wall_start,
-                    "train_config": dataclasses.asdict(cfg), "world_config": dataclasses.asdict(world),
                 }, checkpoint_path)
                 save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
-                last_good = f"the last good checkpoint is {checkpoint_path} (update {update})"
+                last_good = last_good_checkpoint(checkpoint_path, update)
             if bar is not None:
                 bar.update(1)
             if on_update is not None:
