@@ -88,6 +88,7 @@ nav:
           - piloc.env.batched: reference/api/env.md
           - piloc.env.build: reference/api/build.md
           - piloc.env.pettingzoo: reference/api/pettingzoo_env.md
+          - piloc.env.torchrl_env: reference/api/env-torchrl.md
           - piloc.config: reference/api/config.md
           - piloc.validation: reference/api/validation.md
           - piloc.contract.api: reference/api/plugin_api.md

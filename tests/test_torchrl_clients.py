@@ -1,5 +1,6 @@
 """TorchRL as a real client: its PettingZoo wrapper over PilocParallelEnv, across episode ends."""
 
+import pytest
 import torch
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.envs.utils import check_env_specs
@@ -42,8 +43,63 @@ def test_the_torchrl_how_to_runs_as_written(capsys):
         if language == "python":
             exec(compile(body, f"{page.name} block {index}", "exec"), namespace)
             ran += 1
-    assert ran == 3
+    assert ran == 5
     out = capsys.readouterr().out
     assert "3 episodes ended, after [40, 40, 40] steps" in out
     assert "every random action was an allowed move: True" in out
     assert "torch.Size([3, 4, 60, 60]) torch.uint8" in out
+    assert "torch.Size([16, 100]) torch.Size([16, 100, 2, 1])" in out and "32 episodes ended" in out
+    assert out.count("iteration ") == 3
+
+
+# ============================================================ the native batched env
+def native_and_twin(batch=4, max_steps=12):
+    from piloc.config import load_config
+    from piloc.env.build import make_env
+    from piloc.env.torchrl_env import PilocTorchRLEnv
+
+    world, maps = WorldConfig(max_steps=max_steps), load_dungeon("test").grids[:8]
+    native = PilocTorchRLEnv(batch, world=world, maps=maps, seed=5)
+    twin = make_env(load_config("piloc"), batch, world=world, maps=maps)
+    return native, twin
+
+
+def test_the_native_env_checks_its_specs():
+    native, _ = native_and_twin()
+    check_env_specs(native)
+    assert native.batch_size == (4,)
+    assert native.full_action_spec["agents", "action"].shape == (4, 2)
+    assert native.full_observation_spec["state"].shape == (4, 4, 60, 60)
+
+
+def test_the_native_env_steps_exactly_as_the_batched_env_across_auto_resets():
+    native, twin = native_and_twin()
+    rollout = native.rollout(30, break_when_any_done=False)
+    observation = twin.reset(seed=5)
+    for t in range(30):
+        # What the native env showed before the step is the batched env's live observation...
+        assert torch.equal(rollout["agents", "observation", "grid"][:, t], observation["grid"])
+        assert torch.equal(rollout["state"][:, t], observation["state"])
+        observation, reward, terminated, truncated, info = twin.step(rollout["agents", "action"][:, t])
+        # ...and what it showed after: the step's observation, the last one of a finished episode.
+        expected = {key: value.clone() for key, value in observation.items()}
+        final = info.get("final")
+        if final is not None:
+            for key in expected:
+                expected[key][final["env_ids"]] = final["observation"][key]
+        assert torch.equal(rollout["next", "agents", "observation", "grid"][:, t], expected["grid"])
+        assert torch.equal(rollout["next", "agents", "observation", "pheromone"][:, t], expected["pheromone"])
+        assert torch.equal(rollout["next", "state"][:, t], expected["state"])
+        assert torch.equal(rollout["next", "agents", "reward"][:, t, :, 0], reward)
+        assert torch.equal(rollout["next", "terminated"][:, t, 0], terminated)
+        assert torch.equal(rollout["next", "truncated"][:, t, 0], truncated)
+    assert rollout["next", "done"].sum() >= 8, "the rollout crossed two episode ends in every world"
+    chosen = rollout["agents", "action_mask"].gather(-1, rollout["agents", "action"].unsqueeze(-1))
+    assert chosen.all(), "random actions keep to the masked action spec"
+
+
+def test_the_native_env_refuses_autoreset_off():
+    from piloc.env.torchrl_env import PilocTorchRLEnv
+
+    with pytest.raises(ValueError, match="autoreset cannot be set"):
+        PilocTorchRLEnv(2, autoreset=False)

@@ -11,7 +11,7 @@ module                 commands
 ``cli.eval``           ``piloc eval``, ``piloc render``
 ``cli.experiment``     ``piloc experiment comparison|ablation|scalability|comm-sweep``
 ``cli.render``         ``piloc render-env``
-``cli.bench``          ``piloc bench sim|train|quality``
+``cli.bench``          ``piloc bench sim|clients|train|quality``
 =====================  ==========================================================
 """
 

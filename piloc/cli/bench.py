@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def add_commands(subparsers) -> None:
-    from piloc.bench import sim_bench
+    from piloc.bench import clients_bench, sim_bench
 
     bench = subparsers.add_parser("bench", help="benchmarks (their tables go in docs/explanation/performance.md)")
     groups = bench.add_subparsers(dest="bench_command", metavar="BENCHMARK")
@@ -12,6 +12,9 @@ def add_commands(subparsers) -> None:
     sim = groups.add_parser("sim", help="simulator step vs numpy reference vs the machine's floor")
     sim_bench.add_arguments(sim)
     sim.set_defaults(handler=sim_bench.run)
+    clients = groups.add_parser("clients", help="the batched env vs the TorchRL env over it, on the same actions")
+    clients_bench.add_arguments(clients)
+    clients.set_defaults(handler=clients_bench.run)
     train = groups.add_parser("train", help="MAPPO training: speed, time shares, FLOP rate vs a dense matmul",
                               add_help=False)
     train.add_argument("overrides", nargs="*", help="passed to python -m piloc.train.bench (try --help)")
