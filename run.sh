@@ -29,6 +29,7 @@ fi
 
 case "$job" in
     main) exec "$venv/bin/piloc" main "$@" ;;
-    test) exec "$python" -m pytest -q "$@" ;;
+    # One pytest worker per core (pytest-xdist); PILOC_TEST_WORKERS=0 runs in this process.
+    test) exec "$python" -m pytest -q -n "${PILOC_TEST_WORKERS:-auto}" "$@" ;;
     *) echo "usage: bash run.sh main|test [extra arguments]" >&2; exit 2 ;;
 esac

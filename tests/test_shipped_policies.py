@@ -11,10 +11,11 @@ from piloc.studies.common import POLICY_DIR
 from piloc.train.config import NetworkConfig
 from piloc.train.policy import load_model
 
-#: One file for every row of the paper's tables 1, figure 6 and figure 7 (MASAC and QMIX belong to the
-#: off-policy issue; PILOC's further training seeds, piloc-seed2 and -seed3, are pooled when shipped).
-REQUIRED = ["piloc", "piloc-paper", "ippo", "piloc-ablation", "piloc-ph", "piloc-com", "piloc-com-ph",
-            "piloc-3agents", "piloc-4agents", "piloc-5agents"]
+#: One file for every row of the paper's tables 1, figure 6 and figure 7, and the ablation's full model's
+#: further seeds (table 1's PILOC seeds 2 and 3, piloc-seed2 and -seed3, are pooled when shipped).
+REQUIRED = ["piloc", "piloc-paper", "ippo", "masac", "qmix", "piloc-ablation", "piloc-ablation-seed2",
+            "piloc-ablation-seed3", "piloc-ph", "piloc-com", "piloc-com-ph", "piloc-3agents", "piloc-4agents",
+            "piloc-5agents"]
 SHIPPED = [stem for stem in shipped.all_stems() if (POLICY_DIR / f"{stem}.pt").is_file()]
 
 
