@@ -46,9 +46,12 @@ def test_a_shipped_policy_is_the_model_its_recorded_config_names(stem):
 
 
 def _budget(stem: str) -> int:
-    """The agent-steps a shipped policy's run was set to train for."""
+    """The agent-steps a shipped policy's run was set to train for: whole updates until train.total_env_steps
+    is reached (TrainConfig.total_updates rounds up), times the agents."""
     recorded = OmegaConf.load(POLICY_DIR / f"{stem}.yaml")
-    return recorded.train.total_env_steps * recorded.world.n_agents
+    per_update = recorded.train.num_envs * recorded.train.rollout_length
+    updates = -(-recorded.train.total_env_steps // per_update)
+    return updates * per_update * recorded.world.n_agents
 
 
 def test_a_shipped_policy_knows_how_long_it_was_trained():
