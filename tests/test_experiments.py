@@ -32,7 +32,7 @@ def test_comparison_on_the_process_pool_writes_table_plots_and_runs(tmp_path):
     out = tmp_path / "comparison"
     assert piloc("comparison", *TINY, "--no-shipped", "--seeds", "2", "--workers", "2", "--out", str(out)) == 0
     text = (out / "results.md").read_text()
-    assert "| Frontier |" in text and "| random |" in text
+    assert "| Frontier |" in text and "| random |" in text and "| omniscient (reference) |" in text
     assert "18.4%" in text and "225.14" in text, "the paper's Frontier row beside ours"
     assert "seeds [0, 1]" in text
     check_pngs(out, "comparison.png")

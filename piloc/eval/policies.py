@@ -143,6 +143,12 @@ def _frontier(checkpoint, seed, deterministic):
     return FrontierBaseline()
 
 
+def _omniscient(checkpoint, seed, deterministic):
+    from piloc.eval.omniscient import OmniscientReference
+
+    return OmniscientReference()
+
+
 def _checkpoint(checkpoint, seed, deterministic):
     if not checkpoint:
         raise ValueError("policy 'checkpoint' needs a checkpoint path (--checkpoint PATH)")
@@ -150,7 +156,7 @@ def _checkpoint(checkpoint, seed, deterministic):
 
 
 #: Policy factories by command-line name: ``factory(checkpoint, seed, deterministic) -> Policy``.
-POLICIES = {"random": _random, "frontier": _frontier, "checkpoint": _checkpoint}
+POLICIES = {"random": _random, "frontier": _frontier, "omniscient": _omniscient, "checkpoint": _checkpoint}
 
 
 def make_policy(name: str, checkpoint: str | None = None, seed: int = 0, deterministic: bool = False):

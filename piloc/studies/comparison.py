@@ -1,9 +1,10 @@
-"""Table 1 of the paper: learned policies against Frontier and random, hybrid fallback on and off.
+"""Table 1 of the paper: learned policies against Frontier and random, hybrid fallback on and off, beside an omniscient reference.
 
 Out of the box the table has every shipped learned method
 (``piloc.studies.shipped``: PILOC over its shipped training seeds, PILOC
-with the paper's network, IPPO, and MASAC and QMIX once they are shipped),
-Frontier and random. More methods are named on the command line
+with the paper's network, IPPO, MASAC and QMIX), Frontier, random and the
+omniscient reference (:mod:`piloc.eval.omniscient`: agents that know the
+map and where the targets are; a yardstick, not a method). More methods are named on the command line
 (``--checkpoint PILOC=runs/piloc/policy.pt``, repeatable; several files
 under one name are training seeds of one method) or in a small YAML file
 (``--methods methods.yaml``)::
@@ -17,7 +18,7 @@ under one name are training seeds of one method) or in a small YAML file
 
 Every learned method runs twice, with the fallback planner off ("none")
 and on ("hybrid", the paper's test-time setting), with sampled actions
-(``--greedy`` adds the argmax policy); Frontier and random run without a
+(``--greedy`` adds the argmax policy); the baselines run without a
 fallback. A method with several training seeds is one row over all their
 episodes, with the spread across training seeds beside it and each seed
 in its own table below. Also :func:`main_job`, the README's main job.
@@ -65,8 +66,13 @@ class Method:
         return shipped.PAPER_ROW.get(self.name, self.name)
 
 
+#: The label of the omniscient reference row (piloc.eval.omniscient): not a method, a yardstick.
+OMNISCIENT = "omniscient (reference)"
+
+
 def baselines() -> list[Method]:
-    return [Method("Frontier", "frontier"), Method("random", "random")]
+    """Frontier and random, and the omniscient reference, which knows the map and where the targets are."""
+    return [Method("Frontier", "frontier"), Method("random", "random"), Method(OMNISCIENT, "omniscient")]
 
 
 def learned(name: str, checkpoints, experiment: str | None = None, greedy: bool = False) -> Method:
@@ -179,6 +185,9 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         f"paper rows without a method here: {', '.join(missing)}." if missing else "",
         "our Frontier baseline is the nearest-frontier planner of piloc.eval.frontier (goal claims between agents "
         "in comm range); the paper does not describe its Frontier implementation.",
+        f"'{OMNISCIENT}' is not a competitor: its agents know the map and every target's cell and walk shortest "
+        "paths to them (piloc.eval.omniscient); the gap between a method's AS and its AS is the cost of not "
+        "knowing where the targets are." if OMNISCIENT in named else "",
     ]
     sections = ["## Table 1: comparison", table, "![SR and AS](comparison.png)"]
     if seed_rows:
@@ -215,14 +224,14 @@ def main_job(quick: bool = True, out_dir: str = "results/main") -> int:
     """The README's main job: the comparison on the shipped checkpoints and the baselines, real test maps.
 
     Evaluates each shipped learned method (``piloc.studies.shipped``;
-    hybrid off and on), Frontier and random on the 250 test scenarios of
+    hybrid off and on), Frontier, random and the omniscient reference on the 250 test scenarios of
     seed 0; ``quick`` runs one seed per method, else three. Prints the
     table and writes ``out_dir/results.md``.
     """
     notes = []
     methods = shipped_methods() if loader_available() else []
     if not methods:
-        notes.append("no shipped checkpoint found (piloc/policies): comparing Frontier and random only "
+        notes.append("no shipped checkpoint found (piloc/policies): comparing the baselines only "
                      "(train one with piloc train and copy its policy there)")
     plan = Plan(out_dir=Path(out_dir), seeds=[0] if quick else [0, 1, 2], quick=quick)
     for note in notes:
@@ -249,13 +258,13 @@ def run(args: argparse.Namespace) -> int:
         methods = [m for m in shipped_methods(folder, args.greedy) if m.name not in names] + methods
     if not methods:
         notes.append("no learned method (none shipped, none given with --checkpoint NAME=PATH or --methods "
-                     "FILE): comparing Frontier and random only")
+                     "FILE): comparing the baselines only")
     run_comparison(methods + baselines(), plan, notes)
     return 0
 
 
 def add_command(subparsers) -> None:
-    parser = subparsers.add_parser("comparison", help="paper table 1: learned policies vs Frontier and random",
+    parser = subparsers.add_parser("comparison", help="paper table 1: learned policies vs Frontier, random and an omniscient reference",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common_arguments(parser)
     parser.add_argument("--checkpoint", action="append", metavar="NAME=PATH",
