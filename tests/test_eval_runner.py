@@ -161,8 +161,9 @@ def test_the_table_lists_every_metric(results):
 
 # ----------------------------------------------------------------- policies
 def test_builtin_policies_follow_the_policy_protocol():
-    assert set(POLICIES) == {"random", "frontier", "checkpoint"}
-    assert isinstance(make_policy("random"), Policy) and isinstance(make_policy("frontier"), Policy)
+    assert set(POLICIES) == {"random", "frontier", "omniscient", "checkpoint"}
+    for name in ("random", "frontier", "omniscient"):
+        assert isinstance(make_policy(name), Policy), name
 
 
 def test_checkpoint_policy_needs_a_path():
