@@ -124,6 +124,7 @@ nav:
           - piloc.train.qmix: reference/api/train-qmix.md
           - piloc.train.masac: reference/api/train-masac.md
           - piloc.studies.shipped: reference/api/studies-shipped.md
+          - piloc.pictures.annotate: reference/api/pictures-annotate.md
   - Explanation:
       - Architecture: explanation/architecture.md
       - The environment contract: explanation/environment.md

@@ -7,7 +7,7 @@ from PIL import Image
 from piloc.config import load_config
 from piloc.env.build import make_env
 from piloc.maps import load_dungeon
-from piloc.pictures import render
+from piloc.pictures import annotate, render
 from piloc.sim.config import WorldConfig
 
 SCALE = 4
@@ -132,10 +132,69 @@ def test_render_env_command_writes_the_last_frame_as_png(run_command, tmp_path, 
     argv = ["render-env", "--steps", "2", "--map-index", "3", "--scale", "2", "--out", str(out)]
     assert run_command(argv) == 0
     with Image.open(out) as png:
-        assert png.size == (3 * 60 * 2 + 2 * render.SEPARATOR_PX, 60 * 2)
+        width = 3 * 60 * 2 + 2 * render.SEPARATOR_PX
+        assert png.size == (width, annotate.TITLE_PX + 60 * 2 + legend_rows(width) * annotate.LEGEND_ROW_PX + 6)
     assert f"wrote {out}" in capsys.readouterr().out
 
 
 def test_render_env_command_rejects_other_file_types(run_command, tmp_path, capsys):
     assert run_command(["render-env", "--out", str(tmp_path / "episode.mp4")]) == 2
     assert "must end in .gif (the whole episode) or .png (its last frame)" in capsys.readouterr().err
+
+
+# ============================================================ frames that explain themselves
+def legend_rows(width: int) -> int:
+    from PIL import ImageDraw, ImageFont
+
+    draw = ImageDraw.Draw(Image.new("RGB", (width, 10)))
+    return annotate.legend_layout(draw, ImageFont.load_default(size=annotate.FONT_PX), width)[1]
+
+
+def test_an_annotated_frame_adds_a_title_and_a_legend_around_the_panels(env):
+    panels = render.frame(env, 0, 8)
+    image = annotate.annotated_frame(env, 0, 8, policy="frontier")
+    height, width = panels.shape[:2]
+    assert image.shape == (annotate.TITLE_PX + height + legend_rows(width) * annotate.LEGEND_ROW_PX + 6, width, 3)
+    assert legend_rows(width) <= 2, "at the default scale the legend fits two rows"
+    title_box = image[: annotate.TITLE_PX, :400]
+    legend_box = image[annotate.TITLE_PX + height :]
+    for box in (title_box, legend_box):
+        assert (box != np.array(annotate.STRIP_RGB, dtype=np.uint8)).any(axis=-1).mean() > 0.02, "text is drawn"
+    for _, colour in annotate.LEGEND:  # every colour has its swatch in the legend
+        assert (legend_box == np.array(colour, dtype=np.uint8)).all(axis=-1).any(), colour
+    assert "step 12 / " in annotate.title(env, 0, "frontier") and "policy: x" in annotate.title(env, 0, "x")
+    assert "targets found" in annotate.title(env, 0, None) and "comm: range" in annotate.title(env, 0, None)
+
+
+def test_map_exchanges_found_targets_and_fallback_agents_are_drawn_on_the_world(env):
+    sim = env.sim
+    scale, index = 8, 1
+    positions = sim.positions[index].numpy()
+    saved = sim.targets[index].clone()
+    try:
+        sim.targets[index, 0, 2] = 1  # mark target 0 found where it stands
+        image = annotate.annotated_frame(env, index, scale, fallback=np.array([True, False]))
+    finally:
+        sim.targets[index].copy_(saved)
+    world = image[annotate.TITLE_PX : annotate.TITLE_PX + 60 * scale, : 60 * scale]
+    row, col = saved[0, 0].item(), saved[0, 1].item()
+    assert tuple(world[row * scale, col * scale + scale // 2]) == annotate.FOUND_RGB, "found target outlined"
+    r, c = positions[0]
+    assert tuple(world[r * scale, c * scale + scale // 2]) == annotate.FALLBACK_RGB, "planner-driven agent ringed"
+    r, c = positions[1]
+    assert tuple(world[r * scale, c * scale + scale // 2]) != annotate.FALLBACK_RGB, "the other agent is not"
+
+
+def test_agents_in_comm_range_are_joined_by_a_link(tmp_path):
+    from piloc.sim.config import WorldConfig
+
+    world = WorldConfig(comm_range=100.0)  # everyone in range of everyone
+    linked = make_env(load_config("piloc"), 1, world=world, maps=load_dungeon("test").grids[:4], autoreset=False)
+    linked.reset(seed=2)
+    assert annotate.links(linked, 0) == [(0, 1)]
+    image = annotate.annotated_frame(linked, 0, 8)
+    world_panel = image[annotate.TITLE_PX : annotate.TITLE_PX + 60 * 8, : 60 * 8]
+    assert (world_panel == np.array(annotate.LINK_RGB, dtype=np.uint8)).all(axis=-1).sum() > 8
+    apart = make_env(load_config("piloc"), 1, world=CONFIG, maps=load_dungeon("test").grids[:4], autoreset=False)
+    apart.reset(seed=2)
+    assert annotate.links(apart, 0) == []

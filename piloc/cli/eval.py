@@ -83,7 +83,7 @@ def record_scenario(config, policy, eval_cfg, scenario: int, scale: int = 6):
     from piloc.env.build import load_maps, make_env
     from piloc.eval.config import draw_scenarios
     from piloc.eval.runner import evaluation_config
-    from piloc.pictures.render import frame
+    from piloc.pictures.annotate import annotated_frame
 
     config = evaluation_config(config, eval_cfg)
     map_set = load_maps(config, "eval")
@@ -93,12 +93,14 @@ def record_scenario(config, policy, eval_cfg, scenario: int, scale: int = 6):
     map_id, env_seed = int(map_ids[-1]), int(env_seeds[-1])
     observation = env.reset(seed=[env_seed], map_ids=[map_id])
     policy.reset(env, torch.ones(1, dtype=torch.uint8))
-    frames = [frame(env, 0, scale)]
+    name = getattr(policy, "name", None)
+    frames = [annotated_frame(env, 0, scale, policy=name)]
     fallback_steps = 0
     while True:
         observation, _, terminated, truncated, info = env.step(policy.act(observation, env))
         fallback_steps += int(info["fallback"].sum()) if "fallback" in info else 0
-        frames.append(frame(env, 0, scale))
+        driven = info["fallback"][0].cpu().numpy() if "fallback" in info else None
+        frames.append(annotated_frame(env, 0, scale, policy=name, fallback=driven))
         if bool(terminated[0] | truncated[0]):
             break
     found = int(env.sim.targets_found[0])

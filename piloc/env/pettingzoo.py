@@ -126,6 +126,7 @@ class PilocParallelEnv(ParallelEnv):
         self._seed_root = 0
         self._episode = -1  # the next reset(seed=None) plays episode 0 of seed sequence 0
         self._started = False
+        self._last_fallback = None  # bool [U]: the agents the planner drove in the last step, for render()
 
     # ------------------------------------------------------------- spaces
     def observation_space(self, agent: str) -> spaces.Dict:
@@ -162,6 +163,7 @@ class PilocParallelEnv(ParallelEnv):
         self._seed_root, self._episode = root, episode
         self.piloc_env.reset(seed=[episode_seed(root, episode)], map_ids=map_ids)
         self._started = True
+        self._last_fallback = None
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos(self.agents, fallback=None, final=None)
 
@@ -185,6 +187,7 @@ class PilocParallelEnv(ParallelEnv):
             raise RuntimeError(f"step() called but {state}; call reset() first")
         batch_actions = self._check_actions(actions)
         _, reward, terminated, truncated, info = self.piloc_env.step(batch_actions)
+        self._last_fallback = info["fallback"][0].cpu().numpy() if "fallback" in info else None
         acting = self.agents
         done_terminated, done_truncated = bool(terminated[0]), bool(truncated[0])
         rewards = {agent: float(reward[0, i]) for i, agent in enumerate(acting)}
@@ -202,14 +205,20 @@ class PilocParallelEnv(ParallelEnv):
         return self.piloc_env.observation["state"][0].cpu().numpy().copy()
 
     def render(self) -> np.ndarray | None:
-        """uint8 [H, W, 3] frame of the world in ``"rgb_array"`` mode; ``None`` without a render mode."""
+        """uint8 [H, W, 3] frame of the world in ``"rgb_array"`` mode; ``None`` without a render mode.
+
+        The frame of ``piloc.pictures.annotate.annotated_frame``: the world and
+        each agent's map, with a title strip (step, targets found, comm
+        strategy), the map exchanges, found targets and fallback-driven
+        agents drawn on the world, and a legend.
+        """
         if self.render_mode is None:
             gymnasium.logger.warn("render() was called without a render_mode; pass render_mode='rgb_array'")
             return None
         self._check_started("render()")
-        from piloc.pictures.render import frame
+        from piloc.pictures.annotate import annotated_frame
 
-        return frame(self.piloc_env, 0, scale=self.render_scale)
+        return annotated_frame(self.piloc_env, 0, scale=self.render_scale, fallback=self._last_fallback)
 
     def close(self) -> None:
         pass
