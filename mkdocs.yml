@@ -18,6 +18,10 @@ theme:
     - navigation.indexes
     - content.code.copy
 
+# Included into the front page by pymdownx.snippets, not a page of its own.
+exclude_docs: |
+  assets/headline-table.md
+
 validation:
   omitted_files: warn
   absolute_links: warn
@@ -32,6 +36,10 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
+  # The front page's table is a file piloc docs-figures writes (docs/assets/headline-table.md).
+  - pymdownx.snippets:
+      base_path: ["docs/assets"]
+      check_paths: true
 
 hooks:
   # Sphinx roles in docstrings (:class:`...`) become links.

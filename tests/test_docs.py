@@ -125,3 +125,34 @@ def test_a_plugin_a_config_needs_but_is_not_installed_is_named_with_its_recorded
     with pytest.raises(ConfigError, match=r"comm: comm plugin 'vanished' is not installed.*"
                                           r"from piloc-vanished 2.0 .*install that distribution"):
         make_env(config, batch_size=1, split="eval")
+
+
+# ============================================================ the front page
+def test_the_front_page_shows_the_figures_docs_figures_made():
+    from PIL import Image
+
+    from piloc.studies.comparison import OMNISCIENT
+    from piloc.studies.front_page import ASSETS
+
+    index = (DOCS / "index.md").read_text()
+    assets = DOCS / "assets"
+    for name in ASSETS:
+        assert (assets / name).is_file(), f"docs/assets/{name}: run piloc docs-figures"
+    assert "](assets/episode.gif)" in index and "](assets/comparison.png)" in index
+    assert '--8<-- "headline-table.md"' in index
+    table = (assets / "headline-table.md").read_text()
+    assert table.startswith("Made by `piloc docs-figures")
+    for row in ("| PILOC |", "| PILOC + hybrid |", "| MASAC |", "| QMIX |", "| Frontier |", f"| {OMNISCIENT} |"):
+        assert row in table, row
+    with Image.open(assets / "episode.gif") as gif:
+        assert gif.n_frames > 10 and gif.size[0] > 600
+
+
+def test_docs_figures_writes_the_three_files(tmp_path):
+    from piloc.studies.front_page import ASSETS, write_front_page
+
+    written = write_front_page(tmp_path, scenarios=2, workers=2, log=None)
+    assert [path.name for path in written] == list(ASSETS)
+    table = (tmp_path / "headline-table.md").read_text()
+    assert "--scenarios 2" in table and table.count("\n|") >= 10
+    assert table.splitlines()[2] == "| method | SR | paper SR | AS | paper AS | trained for |"

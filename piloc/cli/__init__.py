@@ -9,7 +9,8 @@ module                 commands
 ``cli.train``          ``piloc train``, ``piloc train-curve``, ``piloc ship-policy``,
                        ``piloc convert-file``, ``piloc verify-file``
 ``cli.eval``           ``piloc eval``, ``piloc render``
-``cli.experiment``     ``piloc experiment comparison|ablation|scalability|comm-sweep``
+``cli.experiment``     ``piloc experiment comparison|ablation|scalability|comm-sweep``,
+                       ``piloc docs-figures``
 ``cli.render``         ``piloc render-env``
 ``cli.bench``          ``piloc bench sim|clients|train|quality``
 =====================  ==========================================================

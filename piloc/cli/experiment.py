@@ -23,3 +23,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     experiments.required = True
     for study in EXPERIMENTS:
         study.add_command(experiments)
+    figures = subparsers.add_parser("docs-figures", help="the docs front page's episode GIF, comparison chart and "
+                                                         "table, made from the shipped policies")
+    figures.add_argument("--out", default="docs/assets", help="folder to write (default: docs/assets)")
+    figures.add_argument("--scenarios", type=int, default=250, help="test scenarios per method (default: 250)")
+    figures.add_argument("--workers", type=int, default=2, help="evaluations at once (default: 2)")
+    figures.set_defaults(handler=_docs_figures)
+
+
+def _docs_figures(args: argparse.Namespace) -> int:
+    from piloc.studies.front_page import write_front_page
+
+    write_front_page(args.out, args.scenarios, args.workers)
+    return 0
