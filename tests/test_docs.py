@@ -146,9 +146,12 @@ def test_the_front_page_shows_the_figures_docs_figures_made():
         assert row in table, row
     with Image.open(assets / "episode.gif") as gif:
         assert gif.n_frames > 10 and gif.size[0] > 600
+    evaluate = (DOCS / "how-to" / "evaluate.md").read_text()
+    for name in ("ablation.png", "scalability.png", "training-curve.png"):
+        assert f"](../assets/{name})" in evaluate, name
 
 
-def test_docs_figures_writes_the_three_files(tmp_path):
+def test_docs_figures_writes_every_file(tmp_path):
     from piloc.studies.front_page import ASSETS, write_front_page
 
     written = write_front_page(tmp_path, scenarios=2, workers=2, log=None)
