@@ -48,7 +48,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from piloc.env import PilocEnv
-from piloc.env.action_mask import action_mask, agent_cells
+from piloc.env.action_mask import action_mask
 from piloc.sim import hashing
 from piloc.sim.config import WorldConfig
 
@@ -278,8 +278,8 @@ class PilocParallelEnv(ParallelEnv):
         arrays = {key: self.piloc_env.observation[key][0].cpu().numpy()
                   for key in self._observation_keys if key != "action_mask"}
         grid = self.piloc_env.observation["grid"][0]
-        rows, cols = agent_cells(grid[:, 2])
-        arrays["action_mask"] = action_mask(grid[:, 0], rows, cols).to(torch.int8).numpy()
+        cells = self.piloc_env.sim.positions[0].to(torch.int64)  # where the trail's argmax would say
+        arrays["action_mask"] = action_mask(grid[:, 0], cells[:, 0], cells[:, 1]).to(torch.int8).numpy()
         # Copies: the env rewrites these buffers in place on the next step.
         return {agent: {key: array[i].copy() for key, array in arrays.items()}
                 for i, agent in enumerate(self.agents)}

@@ -239,7 +239,6 @@ def load_env_state_dict(env, state: dict) -> None:
     env.load_state_dict(state)
 
 
-# ============================================================ checkpoints
 # ============================================================ run folder and logging
 def run_config_yaml(train_cfg: TrainConfig, world_cfg: WorldConfig) -> str:
     """The resolved config of a run, as written to ``config.yaml``."""
