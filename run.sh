@@ -23,7 +23,7 @@ if ! "$python" -c "import torch" >/dev/null 2>&1; then
 fi
 stamp="$venv/.piloc-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ examples/piloc-gossip/pyproject.toml -nt "$stamp" ]; then
-    "$python" -m pip install --quiet -e ".[dev]" -e examples/piloc-gossip
+    "$python" -m pip install --quiet -e ".[dev,ray]" -e examples/piloc-gossip
     touch "$stamp"
 fi
 

@@ -11,6 +11,7 @@ module                 commands
 ``cli.eval``           ``piloc eval``, ``piloc render``
 ``cli.experiment``     ``piloc experiment comparison|ablation|scalability|comm-sweep``,
                        ``piloc docs-figures``
+``cli.sweep``          ``piloc sweep``
 ``cli.render``         ``piloc render-env``
 ``cli.bench``          ``piloc bench sim|clients|train|quality``
 =====================  ==========================================================
@@ -21,10 +22,20 @@ from __future__ import annotations
 import argparse
 import sys
 
-from piloc.cli import bench, config, eval, experiment, main_job, maps, render, train
+from piloc.cli import (
+    bench,
+    config,
+    eval,
+    experiment,
+    main_job,
+    maps,
+    render,
+    sweep,
+    train,
+)
 
 # The command groups, in the order ``piloc --help`` lists them.
-COMMAND_GROUPS = (main_job, config, maps, train, eval, experiment, render, bench)
+COMMAND_GROUPS = (main_job, config, maps, train, sweep, eval, experiment, render, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,6 +11,14 @@ import torch  # noqa: E402
 
 BACKENDS = ("cpu", "cuda", "vulkan")
 
+#: Folder of Taichi's offline kernel cache (default: Taichi's own, ~/.cache/taichi).
+#: Point every worker of a sweep at one shared folder, and each kernel compiles once.
+KERNEL_CACHE_ENV = "PILOC_KERNEL_CACHE"
+#: Threads Taichi compiles a kernel's tasks with (default: Taichi's, 4). Ray
+#: sets 1: Taichi 1.7.4's parallel LLVM compilation segfaults about one time
+#: in two inside a Ray Tune trial (measured on Ray 2.61), and never with one thread.
+COMPILE_THREADS_ENV = "PILOC_TAICHI_COMPILE_THREADS"
+
 _started: dict | None = None
 
 
@@ -49,11 +57,27 @@ def start_taichi(backend: str = "cpu", threads: int | None = None) -> str:
     )
     if threads is not None:
         options["cpu_max_num_threads"] = threads
+    options.update(_environment_options())
     ti.init(**options)
     if backend != "cpu" and ti.lang.impl.current_cfg().arch == ti.cpu:
         raise ValueError(f"backend={backend!r} was asked for but Taichi fell back to the CPU on this machine")
     _started = wanted
     return _device_for(backend)
+
+
+def _environment_options() -> dict:
+    """``ti.init`` options the process environment sets (see KERNEL_CACHE_ENV, COMPILE_THREADS_ENV)."""
+    options = {}
+    cache = os.environ.get(KERNEL_CACHE_ENV)
+    if cache:
+        os.makedirs(cache, exist_ok=True)
+        options["offline_cache_file_path"] = cache
+    compile_threads = os.environ.get(COMPILE_THREADS_ENV)
+    if compile_threads:
+        if not compile_threads.isdigit() or int(compile_threads) < 1:
+            raise ValueError(f"{COMPILE_THREADS_ENV}={compile_threads!r} must be a positive integer")
+        options["num_compile_threads"] = int(compile_threads)
+    return options
 
 
 def taichi_started() -> bool:

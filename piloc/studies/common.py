@@ -28,6 +28,7 @@ class Plan:
     backend: str = "process"
     workers: int = 2
     quick: bool = False
+    address: str | None = None
 
     def eval(self, seed: int, **values) -> dict:
         """EvalConfig values of one run."""
@@ -46,7 +47,7 @@ class Plan:
         started = time.perf_counter()
         if log is not None:
             log(f"running {len(jobs)} evaluations ({self.backend} backend, {self.workers} workers)")
-        results = run_grid(jobs, self.backend, self.workers, log=log, storage=str(self.out_dir / "ray"))
+        results = run_grid(jobs, self.backend, self.workers, log=log, address=self.address)
         return results, time.perf_counter() - started
 
 
@@ -67,6 +68,8 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="process: local process pool (default); ray: Ray Tune (pip install \"piloc[ray]\"); "
                              "serial: in this process")
     parser.add_argument("--workers", type=int, default=2, help="evaluations at once (default: 2)")
+    parser.add_argument("--address", metavar="HOST:PORT",
+                        help="--backend ray: the Ray cluster to run on (default: RAY_ADDRESS, else a local instance)")
 
 
 def plan_from(args: argparse.Namespace, default_out: str) -> Plan:
@@ -82,6 +85,7 @@ def plan_from(args: argparse.Namespace, default_out: str) -> Plan:
         out_dir=Path(args.out or default_out), experiment=args.experiment, overrides=list(args.overrides),
         seeds=list(range(args.first_seed, args.first_seed + count)), scenarios=args.scenarios,
         max_steps=args.max_steps, backend=args.backend, workers=args.workers, quick=args.quick,
+        address=args.address,
     )
 
 

@@ -9,16 +9,18 @@ serves all of them:
 * ``process`` (default): ``concurrent.futures.ProcessPoolExecutor`` with
   ``spawn``ed workers; each worker limits torch to one thread and Taichi to
   ``cpu_count // workers`` threads.
-* ``ray``: a Ray Tune grid search over job indices, one CPU per trial,
-  at most ``workers`` at once (optional extra: ``pip install "piloc[ray]"``).
-  Results come back in the trial's metrics, so no shared file system is
-  needed; per-run files are written where the trial runs.
+* ``ray``: ``workers`` Ray actors on a local instance or a cluster
+  (``address``), each with ``cpu_count // workers`` CPUs and one child
+  process it reuses for all its jobs, like the process pool (optional
+  extra: ``pip install "piloc[ray]"``). Results come back through Ray, so
+  no shared file system is needed; per-run files are written where the job
+  runs. Each node compiles the kernels once into Taichi's offline cache
+  (``PILOC_KERNEL_CACHE`` names a shared one).
 * ``serial``: in this process, one job after another (debugging, tests).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -26,13 +28,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from piloc.eval.runner import EvalResult
+from piloc.studies import ray_cluster
 
 BACKENDS = ("process", "ray", "serial")
 
-RAY_MISSING = (
-    "--backend ray needs Ray Tune, which is not installed; install it with "
-    "pip install \"piloc[ray]\" (or pip install \"ray[tune]\"), or use --backend process"
-)
+RAY_MISSING = f"--backend ray: {ray_cluster.RAY_MISSING}, or use --backend process"
 
 
 @dataclass
@@ -79,7 +79,7 @@ def run_job(job: EvalJob) -> dict:
 
 
 def run_grid(jobs: Sequence[EvalJob], backend: str = "process", workers: int = 2,
-             log: Callable[[str], None] | None = print, storage: str | None = None) -> list[EvalResult]:
+             log: Callable[[str], None] | None = print, address: str | None = None) -> list[EvalResult]:
     """Run every job and return the results in job order.
 
     Args:
@@ -87,7 +87,7 @@ def run_grid(jobs: Sequence[EvalJob], backend: str = "process", workers: int = 2
         backend: "process", "ray" or "serial" (module doc).
         workers: evaluations at once.
         log: called with one line per finished job (None for silence).
-        storage: folder for Ray Tune's own files (default ``./ray_results``).
+        address: the Ray cluster to run on (backend "ray"; default: ``RAY_ADDRESS``, else a local instance).
     Raises:
         RuntimeError naming the failed job, or (backend "ray") telling how to install Ray.
     """
@@ -122,7 +122,7 @@ def run_grid(jobs: Sequence[EvalJob], backend: str = "process", workers: int = 2
         return [done(i, run_job(job)) for i, job in enumerate(jobs)]
     if backend == "process":
         return _run_processes(jobs, workers, threads, done)
-    return _run_ray(jobs, workers, threads, done, storage)
+    return _run_ray(jobs, workers, threads, done, address)
 
 
 def _absolute(job: EvalJob) -> EvalJob:
@@ -178,42 +178,51 @@ def _run_processes(jobs, workers, threads, done) -> list[EvalResult]:
 def import_ray():
     """``(ray, ray.tune)``, or a RuntimeError telling how to install them."""
     try:
-        import ray
-        from ray import tune
-    except ImportError as error:
+        return ray_cluster.import_ray()
+    except RuntimeError as error:
         raise RuntimeError(RAY_MISSING) from error
-    return ray, tune
 
 
-def _ray_trial(config: dict, jobs=None) -> dict:
-    _init_worker(1)
-    index = int(config["index"])
-    return {"index": index, "payload": json.dumps(run_job(jobs[index]))}
+class _RayEvalWorker:
+    """A Ray actor that runs jobs in a child process of its own, started once and reused.
+
+    Taichi's JIT-compiled kernels crash (SIGSEGV inside kernel code) in about
+    one Ray worker process in three, measured with Ray 2.61 on this project's
+    grids, and never in a plain child process; so the actor only hands jobs to
+    a ``spawn``ed child, as the process pool does.
+    """
+
+    def __init__(self, threads: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_init_worker, initargs=(threads,))
+
+    def run(self, index: int, job: EvalJob) -> tuple[int, dict | None, str | None]:
+        try:
+            return index, self.pool.submit(run_job, job).result(), None
+        except Exception as error:  # handed back, so the driver can name the job
+            return index, None, f"{type(error).__name__}: {error}"
 
 
-def _run_ray(jobs, workers, threads, done, storage) -> list[EvalResult]:
-    ray, tune = import_ray()
-    if not ray.is_initialized():
-        ray.init(runtime_env={"env_vars": {"TI_SKIP_VERSION_CHECK": "ON"}}, include_dashboard=False)
-    run_config_type = getattr(tune, "RunConfig", None)
-    if run_config_type is None:  # Ray < 2.40 keeps it in ray.train
-        from ray.train import RunConfig as run_config_type
-    trainable = tune.with_resources(tune.with_parameters(_ray_trial, jobs=list(jobs)), {"cpu": threads})
-    tuner = tune.Tuner(
-        trainable,
-        param_space={"index": tune.grid_search(list(range(len(jobs))))},
-        tune_config=tune.TuneConfig(max_concurrent_trials=workers),
-        run_config=run_config_type(name=f"piloc-grid-{int(time.time())}",
-                                   storage_path=str(Path(storage or "ray_results").resolve()), verbose=0),
-    )
-    grid = tuner.fit()
+def _run_ray(jobs, workers, threads, done, address) -> list[EvalResult]:
+    import_ray()
+    ray = ray_cluster.connect(address)
+    from ray.util import ActorPool
+
+    # A worker that dies (node lost, out of memory) is restarted and its job retried once.
+    worker = ray.remote(num_cpus=threads, max_restarts=1, max_task_retries=1)(_RayEvalWorker)
+    actors = [worker.remote(threads) for _ in range(min(workers, len(jobs)))]
     results: list[EvalResult | None] = [None] * len(jobs)
-    for trial in grid:
-        index = int(trial.config["index"])
-        if trial.error is not None:
-            raise RuntimeError(f"evaluation {jobs[index].key!r} failed on Ray: {trial.error}")
-        results[index] = done(index, json.loads(trial.metrics["payload"]))
-    missing = [jobs[i].key for i, result in enumerate(results) if result is None]
-    if missing:
-        raise RuntimeError(f"Ray Tune returned no result for {', '.join(missing)}")
+    try:
+        pool = ActorPool(actors)
+        for index, payload, error in pool.map_unordered(lambda actor, item: actor.run.remote(*item),
+                                                        list(enumerate(jobs))):
+            if error is not None:
+                raise RuntimeError(f"evaluation {jobs[index].key!r} failed on Ray: {error}")
+            results[index] = done(index, payload)
+    finally:
+        for actor in actors:
+            ray.kill(actor)
     return results
