@@ -90,6 +90,7 @@ nav:
       - Off-policy baselines (QMIX, MASAC): how-to/offpolicy.md
       - Evaluating and the paper's experiments: how-to/evaluate.md
       - Using piloc from TorchRL: how-to/torchrl.md
+      - Sweeps and clusters (Ray): how-to/sweeps.md
   - Reference:
       - Plugin hooks: reference/hooks.md
       - API:
@@ -132,6 +133,8 @@ nav:
           - piloc.train.qmix: reference/api/train-qmix.md
           - piloc.train.masac: reference/api/train-masac.md
           - piloc.studies.shipped: reference/api/studies-shipped.md
+          - piloc.studies.sweep: reference/api/studies-sweep.md
+          - piloc.studies.ray_cluster: reference/api/studies-ray_cluster.md
           - piloc.pictures.annotate: reference/api/pictures-annotate.md
   - Explanation:
       - Architecture: explanation/architecture.md

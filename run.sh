@@ -3,6 +3,7 @@
 #
 #   bash run.sh main   # the main job: the paper comparison on the shipped maps and policy
 #   bash run.sh test   # the whole test suite
+#   bash run.sh install  # set up only
 #
 # The virtual environment goes to .venv (or $PILOC_VENV) and is reused.
 set -euo pipefail
@@ -29,7 +30,8 @@ fi
 
 case "$job" in
     main) exec "$venv/bin/piloc" main "$@" ;;
+    install) echo "piloc is installed in $venv" ;;
     # One pytest worker per core (pytest-xdist); PILOC_TEST_WORKERS=0 runs in this process.
     test) exec "$python" -m pytest -q -n "${PILOC_TEST_WORKERS:-auto}" "$@" ;;
-    *) echo "usage: bash run.sh main|test [extra arguments]" >&2; exit 2 ;;
+    *) echo "usage: bash run.sh main|test|install [extra arguments]" >&2; exit 2 ;;
 esac

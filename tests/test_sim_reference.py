@@ -1,49 +1,18 @@
 """The Taichi kernels against the numpy reference, on the real dungeon maps."""
 
-import numpy as np
 import pytest
 import torch
 
 from piloc.config import load_config
-from piloc.env import PilocEnv, seeds_for
+from piloc.env import seeds_for
 from piloc.env.build import make_env
 from piloc.maps import load_dungeon
 from piloc.maps.procedural import generate_rooms
 from piloc.sim.config import WorldConfig
 from piloc.sim.reference import ReferenceWorld
+from piloc.sim.reference_check import CASES, assert_same_observation, roll_both
 
 STEPS = 220
-
-
-def assert_same_world(env: PilocEnv, ref: ReferenceWorld, when: str) -> None:
-    sim = env.sim
-    assert np.array_equal(sim.positions.numpy(), ref.agent_pos), f"agent cells differ {when}"
-    assert np.array_equal(sim.targets[..., :2].numpy(), ref.target_pos), f"target cells differ {when}"
-    assert np.array_equal(sim.targets[..., 2].numpy(), ref.target_found), f"found targets differ {when}"
-    assert np.array_equal(sim.known.numpy(), ref.known), f"obstacle maps differ {when}"
-    assert np.array_equal(sim.last_seen.numpy(), ref.last_seen), f"last-seen steps differ {when}"
-    assert np.array_equal(sim.history.numpy(), ref.history), f"position histories differ {when}"
-    assert np.array_equal(sim.step_count.numpy(), ref.t), f"step counts differ {when}"
-    np.testing.assert_allclose(sim.pheromone.numpy(), ref.pheromone, rtol=1e-5, atol=1e-6,
-                               err_msg=f"pheromone differs {when}")
-
-
-def assert_same_observation(obs: dict, ref_obs: dict, when: str) -> None:
-    assert np.array_equal(obs["grid"].numpy(), ref_obs["grid"]), f"grid observations differ {when}"
-    assert np.array_equal(obs["state"].numpy(), ref_obs["state"]), f"global states differ {when}"
-    np.testing.assert_allclose(obs["pheromone"].numpy(), ref_obs["pheromone"], rtol=1e-5, atol=1e-6,
-                               err_msg=f"pheromone windows differ {when}")
-
-
-CASES = [
-    # (agents, view radius, comm range, batch)
-    (1, 5.0, 10.0, 3),
-    (2, 5.0, 10.0, 3),
-    (2, 3.0, 4.0, 3),
-    (2, 7.5, 0.0, 2),
-    (5, 5.0, 10.0, 2),
-    (5, 4.0, 25.0, 2),
-]
 
 
 @pytest.mark.parametrize("agents,radius,comm,batch", CASES)
@@ -76,37 +45,6 @@ def test_kernels_match_reference_when_planes_do_not_split_into_words():
     config = WorldConfig(map_size=13, n_agents=2, n_targets=3, view_radius=3.0, comm_range=5.0, max_steps=40)
     episodes_ended, _ = roll_both(config, maps.grids, batch=3, seed=7, steps=120)
     assert episodes_ended >= 3
-
-
-def roll_both(config: WorldConfig, grids: np.ndarray, batch: int, seed: int, steps: int,
-              on_step=None) -> tuple[int, int]:
-    """Step the kernels and the reference side by side, checking everything at every step.
-
-    ``on_step(env)``, if given, runs after each step's checks.
-    Returns the number of episodes that ended and the longest episode step reached.
-    """
-    env = make_env(load_config("piloc"), batch, world=config, maps=grids)
-    ref = ReferenceWorld(config, grids)
-    obs = env.reset(seed=seed)
-    ref_obs = ref.reset([s & 0xFFFFFFFF for s in seeds_for(seed, batch).tolist()])
-    assert_same_observation(obs, ref_obs, "after reset")
-    rng = np.random.default_rng(config.n_agents)
-    episodes_ended = longest = 0
-    for t in range(steps):
-        actions = rng.integers(0, 4, size=(batch, config.n_agents))
-        obs, reward, terminated, truncated, _ = env.step(torch.from_numpy(actions))
-        out = ref.step(actions)
-        when = f"at step {t}"
-        np.testing.assert_allclose(reward.numpy(), out["reward"], rtol=1e-5, atol=1e-5, err_msg=f"rewards {when}")
-        assert np.array_equal(terminated.numpy(), out["terminated"]), f"terminated differs {when}"
-        assert np.array_equal(truncated.numpy(), out["truncated"]), f"truncated differs {when}"
-        assert_same_observation(obs, out["obs"], when)
-        assert_same_world(env, ref, when)
-        episodes_ended += int((out["terminated"] | out["truncated"]).sum())
-        longest = max(longest, int(ref.t.max()))
-        if on_step is not None:
-            on_step(env)
-    return episodes_ended, longest
 
 
 def test_kernels_match_reference_when_every_agent_always_hears_every_other():

@@ -61,8 +61,13 @@ def median_seconds(function, repeats: int) -> float:
     return float(np.median(times))
 
 
-def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs: int, extra: str | None) -> dict:
-    """Time one batch size in this process and return its row."""
+def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs: int, extra: str | None,
+                backend: str = "cpu") -> dict:
+    """Time one batch size in this process and return its row.
+
+    On a GPU backend every timed step and copy ends with a device sync (the
+    launches are asynchronous), and the Taichi step column is env.step.
+    """
     import torch
 
     from piloc.maps import load_dungeon
@@ -71,11 +76,21 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
 
     torch.set_num_threads(os.cpu_count() or 1)
     maps = load_dungeon("train")
-    config = WorldConfig(n_agents=agents)
+    config = WorldConfig(n_agents=agents, backend=backend)
     env = _build_env(config, maps, batch, extra)
     env.reset(seed=0)
     generator = torch.Generator().manual_seed(0)
     actions = torch.randint(0, 4, (warmup + steps, batch, agents), generator=generator, dtype=torch.int32)
+    actions = actions.to(env.device)
+    on_gpu = backend != "cpu"
+
+    def sync():
+        if on_gpu:
+            import taichi as ti
+
+            ti.sync()
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
     for t in range(warmup):
         env.step(actions[t])
     step_times, kernel_times = [], []
@@ -83,10 +98,12 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
     def timed_steps(block_start):
         for t in range(block_start, min(block_start + FLOOR_BLOCK, warmup + steps)):
             kernels_before = env.sim.kernel_seconds
+            sync()
             start = time.perf_counter()
             env.step(actions[t])
+            sync()
             step_times.append(time.perf_counter() - start)
-            kernel_times.append(env.sim.kernel_seconds - kernels_before)
+            kernel_times.append(step_times[-1] if on_gpu else env.sim.kernel_seconds - kernels_before)
 
     timed_steps(warmup)
     # The simulator's peak memory, before the floor's buffers below exist.
@@ -116,8 +133,10 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
         for threads, times in copy_times.items():
             torch.set_num_threads(threads)
             for _ in range(FLOOR_BLOCK):
+                sync()
                 start = time.perf_counter()
                 copy_once()
+                sync()
                 times.append(time.perf_counter() - start)
         torch.set_num_threads(all_threads)
     env_step_time = float(np.median(step_times))
@@ -134,6 +153,7 @@ def measure_one(batch: int, agents: int, steps: int, warmup: int, reference_envs
 
     return {
         "batch": batch,
+        "backend": backend,
         "agents": agents,
         "variant": extra or "bare",
         "step_ms": step_time * 1e3,
@@ -166,7 +186,7 @@ def format_table(rows: list[dict]) -> str:
     lines = [header, "|" + "---|" * 12]
     for row in rows:
         lines.append(
-            f"| {row['batch']} | {row['variant']} | {row['step_ms']:.2f} | {row['agent_steps_per_s']:,.0f} | "
+            f"| {row['batch']} | {_variant(row)} | {row['step_ms']:.2f} | {row['agent_steps_per_s']:,.0f} | "
             f"{row['env_step_ms']:.2f} | {row['env_agent_steps_per_s']:,.0f} | "
             f"{row['reference_agent_steps_per_s']:,.0f} (on {row['reference_envs']} envs) | "
             f"{row['floor_ms']:.3f} | {row['step_over_floor']:.1f}x ({_runs(row)}) | "
@@ -174,6 +194,11 @@ def format_table(rows: list[dict]) -> str:
             f"{row['taichi_over_reference']:,.0f}x | {row['peak_rss_mb']:,.0f} |"
         )
     return "\n".join(lines)
+
+
+def _variant(row: dict) -> str:
+    backend = row.get("backend", "cpu")
+    return row["variant"] if backend == "cpu" else f"{row['variant']} ({backend})"
 
 
 def _runs(row: dict) -> str:
@@ -202,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
             for _ in range(args.repeats):
                 command = [sys.executable, "-m", "piloc.bench.sim_bench", "--one", str(batch),
                            "--agents", str(args.agents), "--steps", str(args.steps), "--warmup", str(args.warmup),
-                           "--reference-envs", str(args.reference_envs)]
+                           "--reference-envs", str(args.reference_envs), "--backend", args.backend]
                 if variant:
                     command += ["--extra", variant]
                 result = subprocess.run(command, capture_output=True, text=True)
@@ -250,6 +275,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference-envs", type=int, default=16, help="most environments the reference runs")
     parser.add_argument("--variant", action="append", help="also time a plugin variant (see piloc.bench.variants)")
     parser.add_argument("--json", help="also write the rows to this JSON file")
+    parser.add_argument("--backend", default="cpu", choices=("cpu", "cuda", "vulkan"),
+                        help="where the simulator runs (default: cpu; cuda needs an NVIDIA GPU)")
 
 
 def main(argv=None) -> int:
@@ -259,7 +286,8 @@ def main(argv=None) -> int:
     parser.add_argument("--extra", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.one is not None:
-        row = measure_one(args.one, args.agents, args.steps, args.warmup, args.reference_envs, args.extra)
+        row = measure_one(args.one, args.agents, args.steps, args.warmup, args.reference_envs, args.extra,
+                          args.backend)
         print(json.dumps(row))
         return 0
     return run(args)

@@ -21,5 +21,6 @@ def build_variant(name: str, world, maps, batch: int):
     fallbacks = {"bare": "none", "plugins": "hybrid", "plugins-no-planner": "none"}
     if name not in fallbacks:
         raise ValueError(f"unknown benchmark variant {name!r}; known: {', '.join(fallbacks)}")
-    config = load_config("piloc", [f"fallback={fallbacks[name]}", f"world.n_agents={world.n_agents}"])
+    config = load_config("piloc", [f"fallback={fallbacks[name]}", f"world.n_agents={world.n_agents}",
+                                   f"world.backend={world.backend}"])
     return make_env(config, batch, maps=maps)

@@ -13,7 +13,7 @@ module                 commands
                        ``piloc docs-figures``
 ``cli.sweep``          ``piloc sweep``
 ``cli.render``         ``piloc render-env``
-``cli.bench``          ``piloc bench sim|clients|train|quality``
+``cli.bench``          ``piloc bench sim|clients|train|quality|grid|sweep``
 =====================  ==========================================================
 """
 

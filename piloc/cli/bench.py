@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def add_commands(subparsers) -> None:
-    from piloc.bench import clients_bench, sim_bench
+    from piloc.bench import clients_bench, ray_bench, sim_bench
 
     bench = subparsers.add_parser("bench", help="benchmarks (their tables go in docs/explanation/performance.md)")
     groups = bench.add_subparsers(dest="bench_command", metavar="BENCHMARK")
@@ -19,6 +19,7 @@ def add_commands(subparsers) -> None:
                               add_help=False)
     train.add_argument("overrides", nargs="*", help="passed to python -m piloc.train.bench (try --help)")
     train.set_defaults(handler=_train_bench, passthrough=("bench", "train"))
+    ray_bench.add_commands(groups)
     quality = groups.add_parser("quality", help="time to quality: minutes and agent-steps until a run's validation "
                                                 "SR reached 90%%, 95%% and Frontier's level")
     quality.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders (metrics.csv, config.yaml)")

@@ -27,7 +27,11 @@ def load_maps(config: DictConfig, split: str):
     source = config.maps.source
     size = config.world.map_size
     if source == "dungeon":
-        name = config.maps.train_split if split == "train" else config.maps.eval_split
+        key = "train_split" if split == "train" else "eval_split"
+        name = config.maps[key]
+        if name not in map_sources.SPLITS:
+            raise ValueError(f"maps.{key}={name!r} is not a dungeon split; allowed: "
+                             f"{', '.join(repr(s) for s in map_sources.SPLITS)}")
         return map_sources.load_dungeon(name, size)
     if source == "rooms":
         # Evaluation maps come from the next seed, so they are never the training maps.
@@ -57,7 +61,7 @@ def require_installed(config: DictConfig, kind: str, name: str, where: str) -> N
 
 def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autoreset: bool = True,
              fallback: str | None = None, maps=None, world: WorldConfig | None = None, threads: int | None = None,
-             backend: str = "cpu") -> PilocEnv:
+             backend: str | None = None) -> PilocEnv:
     """The one way to build a :class:`PilocEnv`: an experiment config's world, maps and plugins.
 
     Args:
@@ -70,13 +74,13 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
         maps: use these maps (a ``MapSet`` or bool [M, N, N]) instead of the config's.
         world: use these world settings instead of the config's ``world`` section.
         threads: Taichi CPU threads (results do not depend on it).
-        backend: Taichi backend, "cpu", "cuda" or "vulkan".
+        backend: Taichi backend, "cpu", "cuda" or "vulkan" (default: the world's ``backend``).
     """
     plugin_manager.require_healthy()
     world = world.validate() if world is not None else world_config(config)
     map_set = maps if maps is not None else load_maps(config, split)
     grids, names = (map_set.grids, map_set.names) if hasattr(map_set, "grids") else (map_set, None)
-    sim = Simulator(world, grids, batch_size, backend=backend, threads=threads, map_names=names)
+    sim = Simulator(world, grids, batch_size, backend=backend or world.backend, threads=threads, map_names=names)
     context = BuildContext(world=world, batch_size=sim.batch_size, device=sim.device, sim=sim)
 
     comm_name = config.comm.name

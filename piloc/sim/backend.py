@@ -60,7 +60,9 @@ def start_taichi(backend: str = "cpu", threads: int | None = None) -> str:
     options.update(_environment_options())
     ti.init(**options)
     if backend != "cpu" and ti.lang.impl.current_cfg().arch == ti.cpu:
-        raise ValueError(f"backend={backend!r} was asked for but Taichi fell back to the CPU on this machine")
+        device = "an NVIDIA GPU with CUDA" if backend == "cuda" else "a Vulkan device"
+        raise ValueError(f"world.backend={backend} needs {device}; Taichi found none on this machine and "
+                         "would fall back to the CPU: use world.backend=cpu")
     _started = wanted
     return _device_for(backend)
 
@@ -78,6 +80,18 @@ def _environment_options() -> dict:
             raise ValueError(f"{COMPILE_THREADS_ENV}={compile_threads!r} must be a positive integer")
         options["num_compile_threads"] = int(compile_threads)
     return options
+
+
+def require_cpu_backend(backend: str, who: str) -> None:
+    """Refuse a GPU simulator where ``who`` (the trainer, the evaluator) computes on the CPU only.
+
+    The simulator, ``piloc bench sim`` and the env clients run on CUDA; the
+    trainers and the evaluator keep their networks, buffers and view kernels
+    on the CPU in this version, so they say so instead of failing mid-run.
+    """
+    if backend != "cpu":
+        raise ValueError(f"world.backend={backend}: {who} runs on the CPU only in this version (the simulator, "
+                         "piloc bench sim and the env clients run on CUDA); use world.backend=cpu")
 
 
 def taichi_started() -> bool:

@@ -53,6 +53,11 @@ class WorldConfig:
         """The pheromone window side actually used."""
         return self.pheromone_window or 2 * int(math.floor(self.view_radius)) + 1
 
+    #: Where the simulator runs: "cpu" (default), "cuda" (an NVIDIA GPU; the env's
+    #: tensors then live on torch's "cuda" device) or "vulkan". Results do not depend
+    #: on it; it may change when a run is resumed.
+    backend: str = field(default="cpu", metadata=allowed(choices=("cpu", "cuda", "vulkan")))
+
     def validate(self) -> "WorldConfig":
         """Raise :class:`~piloc.validation.ConfigError` naming the first key outside its allowed range."""
         check_fields(self, "world")

@@ -248,17 +248,17 @@ def run_trial(trial: Trial, sweep_dir, report: Callable[[dict], None] | None = N
         launcher = f"from piloc.studies.sweep import exec_trainer; exec_trainer({os.getpid()})"
         child = subprocess.Popen([sys.executable, "-c", launcher, *arguments], stdout=log, stderr=subprocess.STDOUT,
                                  env={**os.environ, "TI_SKIP_VERSION_CHECK": "ON"})
-        seen = 0
-        while True:
-            code = child.poll()
+        seen, code = 0, None
+        while code is None:
+            try:
+                code = child.wait(timeout=poll_seconds)  # returns as soon as the trainer ends
+            except subprocess.TimeoutExpired:
+                pass
             rows = read_rows(run_dir)
             if report is not None:
                 for row in rows[seen:]:
                     report(row)
             seen = len(rows)
-            if code is not None:
-                break
-            time.sleep(poll_seconds)
     if code != 0:
         tail = log_path.read_text().strip().splitlines()[-5:]
         raise RuntimeError(f"trial {trial.name} failed (exit code {code}); the end of {log_path}:\n  "
@@ -387,7 +387,8 @@ def _run_tune(sweep: Sweep, workers, cpus_per_trial, max_failures, resume, addre
         tuner = tune.Tuner(
             trainable,
             param_space={"name": tune.grid_search([t.name for t in sweep.trials])},
-            tune_config=tune.TuneConfig(max_concurrent_trials=workers),
+            # One Ray worker process serves trial after trial (the trainer is a child of it anyway).
+            tune_config=tune.TuneConfig(max_concurrent_trials=workers, reuse_actors=True),
             run_config=ray_cluster.run_config(tune, TUNE_NAME, storage,
                                               failure_config=failure(max_failures=max_failures)),
         )

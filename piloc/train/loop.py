@@ -48,6 +48,9 @@ def start_env(cfg: TrainConfig, world: WorldConfig, env_factory, curriculum):
     Raises:
         ValueError: when the factory made another number of environments.
     """
+    from piloc.sim.backend import require_cpu_backend
+
+    require_cpu_backend(world.backend, "the trainer")
     env = env_factory(copy.deepcopy(world), cfg.num_envs)
     if env.batch_size != cfg.num_envs:
         raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")

@@ -84,6 +84,10 @@ RESUMABLE_CHANGES = {"total_env_steps", "checkpoint_every", "log_every", "progre
                      "stop_at_curriculum_end", "validate_every", "time_limit_minutes"}
 
 
+#: World keys a resume may change (where the simulator runs; results do not depend on it).
+RESUMABLE_WORLD_CHANGES = {"backend"}
+
+
 class TrainingDiverged(FloatingPointError):
     """A loss or gradient became NaN or infinite; the run stopped."""
 
@@ -253,7 +257,8 @@ def _check_resumable(run_dir: Path, train_cfg: TrainConfig, world_cfg: WorldConf
     for section in ("train", "world"):
         old, new = OmegaConf.to_container(saved[section]), OmegaConf.to_container(now[section])
         for key in sorted(set(old) | set(new)):
-            if old.get(key) != new.get(key) and not (section == "train" and key in RESUMABLE_CHANGES):
+            if old.get(key) != new.get(key) and not (section == "train" and key in RESUMABLE_CHANGES) \
+                    and not (section == "world" and key in RESUMABLE_WORLD_CHANGES):
                 changed.append(f"{section}.{key}: {old.get(key)!r} -> {new.get(key)!r}")
     if changed:
         raise ValueError(

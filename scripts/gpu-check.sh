@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# The GPU path, run on a machine with an NVIDIA GPU: writes every table to one file.
+#
+#   bash scripts/gpu-check.sh [OUT.md]      (default: gpu-check.md)
+#
+# 1. the Taichi kernels against the numpy reference, on world.backend=cuda;
+# 2. piloc bench sim on CUDA up to B=16384, beside the CPU at B=1024;
+# 3. piloc bench train (the trainer runs on the CPU in this version);
+# 4. three minutes of training of the default experiment.
+# It sets up .venv with run.sh's steps first. Each part's output goes to the
+# file as it finishes, so a part that fails leaves the ones before it.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+out="$(realpath -m "${1:-gpu-check.md}")"
+export TI_SKIP_VERSION_CHECK=ON
+bash run.sh install >/dev/null
+piloc=.venv/bin/piloc
+python=.venv/bin/python
+
+section() { printf '\n## %s\n\n' "$1" >>"$out"; }
+run_part() {  # title, command...: the command's stdout in the file, its exit status noted
+    local title="$1"; shift
+    section "$title"
+    echo "\$ $*" | sed 's/^/    /' >>"$out"
+    echo >>"$out"
+    local started=$SECONDS
+    "$@" >>"$out" 2>"$out.stderr"
+    local status=$?
+    echo >>"$out"
+    echo "(exit status $status, $((SECONDS - started)) s)" >>"$out"
+    if [ $status -ne 0 ]; then tail -5 "$out.stderr" | sed 's/^/    /' >>"$out"; fi
+}
+
+{
+    echo "# piloc GPU check, $(date -u '+%Y-%m-%d %H:%M UTC')"
+    echo
+    echo "- GPU: $(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null || echo 'nvidia-smi not found')"
+    echo "- CPU: $(nproc) cores, $($python -c 'import platform; print(platform.processor() or platform.machine())')"
+    echo "- $($python -c 'import torch, taichi; print(f"torch {torch.__version__} (CUDA in torch: {torch.cuda.is_available()}), taichi {taichi.__version__}")')"
+} >"$out"
+
+run_part "Kernels against the numpy reference on CUDA" $python -m piloc.sim.reference_check --backend cuda
+run_part "Simulator on CUDA" $piloc bench sim --backend cuda --sizes 1024 4096 16384 --repeats 1 --steps 60
+run_part "Simulator on this machine's CPU" $piloc bench sim --sizes 1024 --repeats 1 --steps 60
+run_part "Training speed (piloc bench train, CPU trainer)" $piloc bench train --repeats 1
+run_part "Three minutes of training" $piloc train piloc --run-dir "$(dirname "$out")/gpu-check-run" \
+    train.time_limit_minutes=3 train.total_env_steps=100000000 train.progress=false
+tail -3 "$(dirname "$out")/gpu-check-run/metrics.csv" 2>/dev/null | cut -d, -f1-6 | sed 's/^/    /' >>"$out"
+echo "wrote $out"
