@@ -45,7 +45,7 @@ def _run(args: argparse.Namespace) -> int:
             print(f"{trial.name}: piloc {' '.join(trial.command(out_dir, resume=False))}")
         return 0
     workers = args.workers or max(1, (os.cpu_count() or 1) // args.cpus_per_trial)
-    print(f"sweep of {len(sweep.trials)} trials in {out_dir} ({args.backend} backend"
+    print(f"sweep of {sweeps.plural(len(sweep.trials), 'trial')} in {out_dir} ({args.backend} backend"
           + (f", {workers} at once, {args.cpus_per_trial} CPU each" if args.backend == "ray" else "") + ")")
     rows = sweeps.run_sweep(sweep, backend=args.backend, workers=workers, cpus_per_trial=args.cpus_per_trial,
                             max_failures=args.max_failures, resume=args.resume, address=args.address)

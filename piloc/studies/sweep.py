@@ -123,6 +123,10 @@ class Sweep:
         return cls(Path(out_dir), [Trial(r["name"], r["experiment"], tuple(r["overrides"])) for r in records])
 
 
+def plural(count: int, word: str) -> str:
+    return f"{count} {word}{'' if count == 1 else 's'}"
+
+
 def run_folder(sweep_dir: Path, name: str) -> Path:
     return Path(sweep_dir) / "runs" / name
 
@@ -346,7 +350,8 @@ def run_sweep(sweep: Sweep, backend: str = "serial", workers: int = 1, cpus_per_
     rows = summary_rows(sweep)
     write_summary(sweep, rows)
     if log is not None:
-        log(f"{len(rows)} trials in {time.perf_counter() - started:.0f} s; summary: {sweep.out_dir / 'summary.md'}")
+        log(f"{plural(len(rows), 'trial')} in {time.perf_counter() - started:.0f} s; "
+            f"summary: {sweep.out_dir / 'summary.md'}")
     return rows
 
 
@@ -371,8 +376,10 @@ def _tune_metrics(row: dict, done: bool = False) -> dict:
 
 
 def _run_tune(sweep: Sweep, workers, cpus_per_trial, max_failures, resume, address) -> None:
+    # Tune's own console tables repeat what piloc prints; its state and logs stay in DIR/ray.
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     _, tune = ray_cluster.import_ray()
-    ray_cluster.connect(address, kernel_cache=None)
+    ray_cluster.connect(address)
     trials = {t.name: {"name": t.name, "experiment": t.experiment, "overrides": t.overrides} for t in sweep.trials}
     trainable = tune.with_resources(
         tune.with_parameters(_tune_trial, sweep_dir=str(sweep.out_dir), trials=trials), {"cpu": cpus_per_trial})
