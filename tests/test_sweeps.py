@@ -172,6 +172,15 @@ def finish_failing(process):
     return output
 
 
+def test_sweep_without_ray_says_how_to_install_it(tmp_path):
+    code = ("import sys; sys.modules['ray'] = None; from piloc.cli import main; "
+            f"sys.exit(main(['sweep', '--out', {str(tmp_path / 'sweep')!r}, 'train.total_env_steps=64']))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert 'pip install "piloc[ray]"' in result.stderr and "--backend serial" in result.stderr
+    assert not (tmp_path / "sweep").exists()  # nothing written: the same command works once Ray is installed
+
+
 def test_sweep_refuses_bad_input(tmp_path):
     with pytest.raises(ValueError, match="must look like KEY=VALUE1,VALUE2"):
         sweeps.grid_trials(["piloc"], ["world.n_agents"], None, [])

@@ -332,6 +332,8 @@ def run_sweep(sweep: Sweep, backend: str = "serial", workers: int = 1, cpus_per_
             raise ValueError(f"{key}={value!r} must be an integer >= 1")
     if isinstance(max_failures, bool) or not isinstance(max_failures, int) or max_failures < 0:
         raise ValueError(f"max_failures={max_failures!r} must be an integer >= 0")
+    if backend == "ray":
+        _import_tune()  # before anything is written, so that the same command works once Ray is installed
     sweep.out_dir = Path(sweep.out_dir).resolve()
     if not resume:
         existing = sweep.out_dir / SWEEP_FILE
@@ -358,6 +360,14 @@ def run_sweep(sweep: Sweep, backend: str = "serial", workers: int = 1, cpus_per_
 TUNE_NAME = "sweep"
 
 
+def _import_tune():
+    try:
+        return ray_cluster.import_ray()
+    except RuntimeError as error:
+        raise RuntimeError(f"piloc sweep --backend ray: {error}; or run the trials one after another with "
+                           "--backend serial") from error
+
+
 def _tune_trial(config: dict, sweep_dir: str = "", trials: dict | None = None) -> None:
     from ray import tune
 
@@ -378,7 +388,7 @@ def _tune_metrics(row: dict, done: bool = False) -> dict:
 def _run_tune(sweep: Sweep, workers, cpus_per_trial, max_failures, resume, address) -> None:
     # Tune's own console tables repeat what piloc prints; its state and logs stay in DIR/ray.
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
-    _, tune = ray_cluster.import_ray()
+    _, tune = _import_tune()
     ray_cluster.connect(address)
     trials = {t.name: {"name": t.name, "experiment": t.experiment, "overrides": t.overrides} for t in sweep.trials}
     trainable = tune.with_resources(
