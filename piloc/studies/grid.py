@@ -187,8 +187,8 @@ class _RayEvalWorker:
     """A Ray actor that runs jobs in a child process of its own, started once and reused.
 
     Taichi's JIT-compiled kernels crash (SIGSEGV inside kernel code) in about
-    one Ray worker process in three, measured with Ray 2.61 on this project's
-    grids, and never in a plain child process; so the actor only hands jobs to
+    a third to a half of Ray worker processes in repeated runs with Ray 2.61
+    on this project's grids, and never in a plain child process; so the actor only hands jobs to
     a ``spawn``ed child, as the process pool does.
     """
 
