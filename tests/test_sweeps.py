@@ -10,6 +10,7 @@ tests fail rather than skip when Ray is missing.
 """
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -21,7 +22,6 @@ import pytest
 import torch
 
 from piloc.studies import sweep as sweeps
-from piloc.studies.grid import EvalJob, run_grid
 
 if os.environ.get("PILOC_REQUIRE_RAY") != "1":
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install \"piloc[ray]\"); CI installs it")
@@ -29,6 +29,7 @@ if os.environ.get("PILOC_REQUIRE_RAY") != "1":
 # Eight updates of 32 environment steps, a checkpoint after each.
 TINY = ["train.num_envs=4", "train.rollout_length=8", "train.total_env_steps=256", "train.validate_every=0",
         "train.checkpoint_every=1", "train.torch_threads=1", "train.curriculum=false"]
+# Every Ray run here is a child process: Taichi kernels crash in a process that has started Ray.
 # Two ablation variants, named as piloc experiment ablation looks them up.
 TRIALS = ["piloc-ph", "piloc-com"]
 TIMING = ("wall_time", "agent_steps_per_s")
@@ -97,8 +98,6 @@ def test_ray_sweep_matches_serial_and_feeds_the_experiments(reference, tmp_path)
     assert "| not trained |" in ablation
     notes = (tmp_path / "ablation" / "results.md").read_text()
     assert "not trained (no checkpoint): piloc-com-ph, piloc;" in notes
-    import json
-
     rows = {row["variant"]: row for row in json.loads((tmp_path / "ablation" / "results.json").read_text())["rows"]}
     assert rows["piloc-ph"]["learned"] is not None and rows["piloc-com"]["learned"] is not None
     assert rows["piloc-com-ph"]["learned"] is None
@@ -149,14 +148,24 @@ def resumed(out, name) -> bool:
     return len(commands) == 2 and "--resume" not in commands[0] and "--resume" in commands[1]
 
 
+GRID = ("[EvalJob(key=f'frontier-s{seed}', policy='frontier', eval={'scenarios': 8, 'max_steps': 60, 'seed': seed}) "
+        "for seed in range(3)]")
+
+
 def test_ray_evaluation_grid_equals_the_process_pool():
-    jobs = [EvalJob(key=f"frontier-s{seed}", policy="frontier", eval={"scenarios": 8, "max_steps": 60, "seed": seed})
-            for seed in range(3)]
-    on_ray = run_grid(jobs, "ray", workers=2, log=None)
-    in_pool = run_grid(jobs, "process", workers=2, log=None)
-    assert [r.labels["key"] for r in on_ray] == [job.key for job in jobs]
-    assert [r.metrics["SR"].value for r in on_ray] == [r.metrics["SR"].value for r in in_pool]
-    assert [r.metrics["AS"].value for r in on_ray] == [r.metrics["AS"].value for r in in_pool]
+    # Each backend in a process of its own: a process that started Ray must not run Taichi kernels
+    # afterwards (they segfault there), so the test process never starts Ray itself.
+    def grid_in_a_child(backend):
+        code = ("import json; from piloc.studies.grid import EvalJob, run_grid; "
+                f"results = run_grid({GRID}, {backend!r}, workers=2, log=None); "
+                "print(json.dumps([[r.labels['key'], r.metrics['SR'].value, r.metrics['AS'].value] for r in results]))")
+        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stdout + result.stderr
+        return json.loads(result.stdout.strip().splitlines()[-1])
+
+    on_ray, in_pool = grid_in_a_child("ray"), grid_in_a_child("process")
+    assert [key for key, _, _ in on_ray] == [f"frontier-s{seed}" for seed in range(3)]
+    assert on_ray == in_pool
 
 
 def test_unreachable_cluster_is_one_clear_line(tmp_path):
@@ -217,3 +226,18 @@ def test_grid_product_and_names():
     named = sweeps.grid_trials(["piloc"], ["world.n_agents=3,4"], None, [], name_template="piloc-{n_agents}agents")
     assert [t.name for t in named] == ["piloc-3agents", "piloc-4agents"]
     assert Path(sweeps.run_folder(Path("/s"), "a")) == Path("/s/runs/a")
+
+
+def test_taichi_and_ray_are_never_in_one_process():
+    from piloc.sim.backend import start_taichi
+    from piloc.studies import ray_cluster
+
+    start_taichi("cpu")  # this test process runs kernels
+    with pytest.raises(RuntimeError, match="cannot join Ray from this process, which already runs Taichi kernels"):
+        ray_cluster.connect()
+    code = ("import ray; ray.init(num_cpus=1, include_dashboard=False); "
+            "from piloc.sim.backend import start_taichi; start_taichi('cpu')")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "cannot start Taichi here: Taichi kernels crash (segmentation fault) in a process that has started" \
+        in result.stderr

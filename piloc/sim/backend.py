@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
@@ -39,6 +40,7 @@ def start_taichi(backend: str = "cpu", threads: int | None = None) -> str:
     if threads is not None and (not isinstance(threads, int) or threads < 1):
         raise ValueError(f"threads={threads!r} must be a positive integer or None")
     wanted = {"backend": backend, "threads": threads}
+    _refuse_inside_ray()
     if _started is not None:
         if backend != _started["backend"] or (threads is not None and threads != _started["threads"]):
             raise ValueError(
@@ -65,6 +67,18 @@ def start_taichi(backend: str = "cpu", threads: int | None = None) -> str:
                          "would fall back to the CPU: use world.backend=cpu")
     _started = wanted
     return _device_for(backend)
+
+
+#: Why a process that has started or joined Ray must not run Taichi kernels.
+RAY_CONFLICT = ("Taichi kernels crash (segmentation fault) in a process that has started or joined Ray, "
+                "measured with Taichi 1.7.4 and Ray 2.61; run them in a child process, as piloc's Ray "
+                "backends do")
+
+
+def _refuse_inside_ray() -> None:
+    ray = sys.modules.get("ray")
+    if ray is not None and getattr(ray, "is_initialized", lambda: False)():
+        raise RuntimeError(f"cannot start Taichi here: {RAY_CONFLICT}")
 
 
 def _environment_options() -> dict:

@@ -9,7 +9,9 @@ they share three things:
 * the workers' environment: no Taichi version check (no network), one
   Taichi compile thread (see :data:`piloc.sim.backend.COMPILE_THREADS_ENV`),
   and, when given, one shared Taichi kernel cache folder;
-* clear errors: Ray not installed, or a cluster that cannot be reached.
+* clear errors: Ray not installed, a cluster that cannot be reached, or a
+  process that already runs Taichi kernels (they segfault in a process that
+  has joined Ray, so all Taichi work of a Ray path runs in child processes).
 """
 
 from __future__ import annotations
@@ -17,7 +19,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from piloc.sim.backend import COMPILE_THREADS_ENV, KERNEL_CACHE_ENV
+from piloc.sim.backend import (
+    COMPILE_THREADS_ENV,
+    KERNEL_CACHE_ENV,
+    RAY_CONFLICT,
+    taichi_started,
+)
 
 RAY_MISSING = (
     "this needs Ray Tune, which is not installed; install it with "
@@ -55,9 +62,12 @@ def connect(address: str | None = None, kernel_cache: str | Path | None = None, 
             ``~/.cache/taichi``).
         num_cpus: CPUs of a new local instance (default: all); ignored when joining a cluster.
     Raises:
-        RuntimeError: Ray is missing, or the cluster at ``address`` cannot be reached.
+        RuntimeError: Ray is missing, the cluster at ``address`` cannot be reached, or
+            this process already runs Taichi kernels (they would crash once it joins Ray).
     """
     ray, _ = import_ray()
+    if taichi_started():
+        raise RuntimeError(f"cannot join Ray from this process, which already runs Taichi kernels: {RAY_CONFLICT}")
     # The driver itself compiles nothing on Ray, but it may run serial work later.
     os.environ.setdefault(COMPILE_THREADS_ENV, "1")
     if ray.is_initialized():
