@@ -26,8 +26,8 @@ from piloc.studies import sweep as sweeps
 if os.environ.get("PILOC_REQUIRE_RAY") != "1":
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install \"piloc[ray]\"); CI installs it")
 
-# Eight updates of 32 environment steps, a checkpoint after each.
-TINY = ["train.num_envs=4", "train.rollout_length=8", "train.total_env_steps=256", "train.validate_every=0",
+# 24 updates of 32 environment steps, a checkpoint after each: long enough for a kill to land mid-run.
+TINY = ["train.num_envs=4", "train.rollout_length=8", "train.total_env_steps=768", "train.validate_every=0",
         "train.checkpoint_every=1", "train.torch_threads=1", "train.curriculum=false"]
 # Every Ray run here is a child process: Taichi kernels crash in a process that has started Ray.
 # Two ablation variants, named as piloc experiment ablation looks them up.
@@ -90,7 +90,7 @@ def test_ray_sweep_matches_serial_and_feeds_the_experiments(reference, tmp_path)
     output = finish(piloc(*sweep_args(out), "--backend", "ray", "--workers", "2"))
     assert results(out) == reference
     summary = list(csv.DictReader(open(out / "summary.csv")))
-    assert [(row["name"], row["status"], row["update"]) for row in summary] == [(n, "finished", "8") for n in TRIALS]
+    assert [(row["name"], row["status"], row["update"]) for row in summary] == [(n, "finished", "24") for n in TRIALS]
     assert "| piloc-com | piloc-com | `train.num_envs=4" in output
     # The sweep folder is a policies folder: the ablation evaluates its two variants and names the others untrained.
     ablation = finish(piloc("experiment", "ablation", "--checkpoint-dir", str(out), "--seeds", "1", "--scenarios", "2",
