@@ -15,10 +15,6 @@ BACKENDS = ("cpu", "cuda", "vulkan")
 #: Folder of Taichi's offline kernel cache (default: Taichi's own, ~/.cache/taichi).
 #: Point every worker of a sweep at one shared folder, and each kernel compiles once.
 KERNEL_CACHE_ENV = "PILOC_KERNEL_CACHE"
-#: Threads Taichi compiles a kernel's tasks with (default: Taichi's, 4). Ray
-#: sets 1: Taichi 1.7.4's parallel LLVM compilation segfaults about one time
-#: in two inside a Ray Tune trial (measured on Ray 2.61), and never with one thread.
-COMPILE_THREADS_ENV = "PILOC_TAICHI_COMPILE_THREADS"
 
 _started: dict | None = None
 
@@ -82,18 +78,12 @@ def _refuse_inside_ray() -> None:
 
 
 def _environment_options() -> dict:
-    """``ti.init`` options the process environment sets (see KERNEL_CACHE_ENV, COMPILE_THREADS_ENV)."""
-    options = {}
+    """``ti.init`` options the process environment sets (see KERNEL_CACHE_ENV)."""
     cache = os.environ.get(KERNEL_CACHE_ENV)
-    if cache:
-        os.makedirs(cache, exist_ok=True)
-        options["offline_cache_file_path"] = cache
-    compile_threads = os.environ.get(COMPILE_THREADS_ENV)
-    if compile_threads:
-        if not compile_threads.isdigit() or int(compile_threads) < 1:
-            raise ValueError(f"{COMPILE_THREADS_ENV}={compile_threads!r} must be a positive integer")
-        options["num_compile_threads"] = int(compile_threads)
-    return options
+    if not cache:
+        return {}
+    os.makedirs(cache, exist_ok=True)
+    return {"offline_cache_file_path": cache}
 
 
 def require_cpu_backend(backend: str, who: str) -> None:

@@ -32,7 +32,7 @@ from piloc.studies import ray_cluster
 
 BACKENDS = ("process", "ray", "serial")
 
-RAY_MISSING = f"--backend ray: {ray_cluster.RAY_MISSING}, or use --backend process"
+RAY_MISSING = ray_cluster.missing_message("--backend ray", "--backend process")
 
 
 @dataclass
@@ -175,20 +175,11 @@ def _run_processes(jobs, workers, threads, done) -> list[EvalResult]:
     return results
 
 
-def import_ray():
-    """``(ray, ray.tune)``, or a RuntimeError telling how to install them."""
-    try:
-        return ray_cluster.import_ray()
-    except RuntimeError as error:
-        raise RuntimeError(RAY_MISSING) from error
-
-
 class _RayEvalWorker:
     """A Ray actor that runs jobs in a child process of its own, started once and reused.
 
-    Taichi's JIT-compiled kernels crash (SIGSEGV inside kernel code) in about
-    a third to a half of Ray worker processes in repeated runs with Ray 2.61
-    on this project's grids, and never in a plain child process; so the actor only hands jobs to
+    Taichi's kernels crash in a process that has started or joined Ray
+    (:data:`piloc.sim.backend.RAY_CONFLICT`), so the actor only hands jobs to
     a ``spawn``ed child, as the process pool does.
     """
 
@@ -207,7 +198,7 @@ class _RayEvalWorker:
 
 
 def _run_ray(jobs, workers, threads, done, address) -> list[EvalResult]:
-    import_ray()
+    ray_cluster.import_ray("--backend ray", "--backend process")
     ray = ray_cluster.connect(address)
     from ray.util import ActorPool
 

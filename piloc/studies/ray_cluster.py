@@ -6,9 +6,8 @@ they share three things:
 
 * where Ray runs: ``address`` (``--address``), else ``RAY_ADDRESS``, else a
   local instance on this machine's cores;
-* the workers' environment: no Taichi version check (no network), one
-  Taichi compile thread (see :data:`piloc.sim.backend.COMPILE_THREADS_ENV`),
-  and, when given, one shared Taichi kernel cache folder;
+* the workers' environment: no Taichi version check (no network) and, when
+  ``PILOC_KERNEL_CACHE`` is set, one shared Taichi kernel cache folder;
 * clear errors: Ray not installed, a cluster that cannot be reached, or a
   process that already runs Taichi kernels (they segfault in a process that
   has joined Ray, so all Taichi work of a Ray path runs in child processes).
@@ -19,47 +18,40 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from piloc.sim.backend import (
-    COMPILE_THREADS_ENV,
-    KERNEL_CACHE_ENV,
-    RAY_CONFLICT,
-    taichi_started,
-)
-
-RAY_MISSING = (
-    "this needs Ray Tune, which is not installed; install it with "
-    "pip install \"piloc[ray]\" (or pip install \"ray[tune]\")"
-)
+from piloc.sim.backend import KERNEL_CACHE_ENV, RAY_CONFLICT, taichi_started
 
 
-def import_ray():
-    """``(ray, ray.tune)``, or a RuntimeError telling how to install them."""
+def missing_message(what: str, instead: str) -> str:
+    """What to tell a user whose ``what`` needs Ray when it is not installed, and the way without it."""
+    return (f"{what} needs Ray Tune, which is not installed; install it with pip install \"piloc[ray]\" "
+            f"(or pip install \"ray[tune]\"), or use {instead}")
+
+
+def import_ray(what: str = "this", instead: str = "a backend without Ray"):
+    """``(ray, ray.tune)``, or a RuntimeError saying how to install them (:func:`missing_message`)."""
     try:
         import ray
         from ray import tune
     except ImportError as error:
-        raise RuntimeError(RAY_MISSING) from error
+        raise RuntimeError(missing_message(what, instead)) from error
     return ray, tune
 
 
-def worker_environment(kernel_cache: str | Path | None = None) -> dict[str, str]:
+def worker_environment() -> dict[str, str]:
     """Environment variables for every Ray worker piloc starts."""
-    env = {"TI_SKIP_VERSION_CHECK": "ON", COMPILE_THREADS_ENV: "1"}
-    cache = kernel_cache or os.environ.get(KERNEL_CACHE_ENV)
+    env = {"TI_SKIP_VERSION_CHECK": "ON"}
+    cache = os.environ.get(KERNEL_CACHE_ENV)
     if cache:
         env[KERNEL_CACHE_ENV] = str(Path(cache).expanduser().resolve())
     return env
 
 
-def connect(address: str | None = None, kernel_cache: str | Path | None = None, num_cpus: int | None = None):
+def connect(address: str | None = None, num_cpus: int | None = None):
     """Start or join Ray and return the ``ray`` module.
 
     Args:
         address: a cluster's address (``HOST:6379``, ``ray://HOST:10001`` or
             ``auto``); None: ``RAY_ADDRESS`` when set, else a new local instance.
-        kernel_cache: a folder every worker can reach, for Taichi's compiled
-            kernels (default: ``PILOC_KERNEL_CACHE``, else each node's own
-            ``~/.cache/taichi``).
         num_cpus: CPUs of a new local instance (default: all); ignored when joining a cluster.
     Raises:
         RuntimeError: Ray is missing, the cluster at ``address`` cannot be reached, or
@@ -68,12 +60,10 @@ def connect(address: str | None = None, kernel_cache: str | Path | None = None, 
     ray, _ = import_ray()
     if taichi_started():
         raise RuntimeError(f"cannot join Ray from this process, which already runs Taichi kernels: {RAY_CONFLICT}")
-    # The driver itself compiles nothing on Ray, but it may run serial work later.
-    os.environ.setdefault(COMPILE_THREADS_ENV, "1")
     if ray.is_initialized():
         return ray
     target = address or os.environ.get("RAY_ADDRESS") or None
-    options = dict(runtime_env={"env_vars": worker_environment(kernel_cache)}, include_dashboard=False,
+    options = dict(runtime_env={"env_vars": worker_environment()}, include_dashboard=False,
                    log_to_driver=False)
     if target is None and num_cpus is not None:
         options["num_cpus"] = num_cpus

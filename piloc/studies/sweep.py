@@ -167,9 +167,8 @@ def grid_trials(experiments: list[str], grid: list[str], seeds: list[int] | None
     for experiment in experiments:
         for values in itertools.product(*[choices for _, choices in axes]):
             for seed in seed_axis:
-                fields = {"experiment": Path(experiment).stem, "seed": seed}
-                fields.update({key.rsplit(".", 1)[-1]: value for (key, _), value in zip(axes, values)})
-                name = _trial_name(name_template, fields, axes, seed)
+                named_values = {key.rsplit(".", 1)[-1]: value for (key, _), value in zip(axes, values)}
+                name = _trial_name(name_template, Path(experiment).stem, named_values, seed)
                 trial_overrides = [f"{key}={value}" for (key, _), value in zip(axes, values)]
                 if seed is not None:
                     trial_overrides.append(f"train.seed={seed}")
@@ -186,13 +185,11 @@ def preset_trials(preset: str, overrides: list[str]) -> list[Trial]:
             for name, experiment, preset_overrides in PRESETS[preset]]
 
 
-def _trial_name(template, fields, axes, seed) -> str:
+def _trial_name(template: str | None, experiment: str, named_values: dict[str, str], seed: int | None) -> str:
     if template is None:
-        parts = [fields["experiment"]] + [f"{key.rsplit('.', 1)[-1]}{fields[key.rsplit('.', 1)[-1]]}"
-                                          for key, _ in axes]
-        if seed is not None:
-            parts.append(f"seed{seed}")
-        return "-".join(parts)
+        parts = [experiment, *(f"{name}{value}" for name, value in named_values.items())]
+        return "-".join(parts + ([f"seed{seed}"] if seed is not None else []))
+    fields = {"experiment": experiment, "seed": seed, **named_values}
     try:
         return template.format(**fields)
     except (KeyError, IndexError) as error:
@@ -258,11 +255,11 @@ def run_trial(trial: Trial, sweep_dir, report: Callable[[dict], None] | None = N
                 code = child.wait(timeout=poll_seconds)  # returns as soon as the trainer ends
             except subprocess.TimeoutExpired:
                 pass
-            rows = read_rows(run_dir)
             if report is not None:
+                rows = read_rows(run_dir)
                 for row in rows[seen:]:
                     report(row)
-            seen = len(rows)
+                seen = len(rows)
     if code != 0:
         tail = log_path.read_text().strip().splitlines()[-5:]
         raise RuntimeError(f"trial {trial.name} failed (exit code {code}); the end of {log_path}:\n  "
@@ -361,11 +358,8 @@ TUNE_NAME = "sweep"
 
 
 def _import_tune():
-    try:
-        return ray_cluster.import_ray()
-    except RuntimeError as error:
-        raise RuntimeError(f"piloc sweep --backend ray: {error}; or run the trials one after another with "
-                           "--backend serial") from error
+    return ray_cluster.import_ray("piloc sweep --backend ray",
+                                  "--backend serial (the trials one after another)")
 
 
 def _tune_trial(config: dict, sweep_dir: str = "", trials: dict | None = None) -> None:
