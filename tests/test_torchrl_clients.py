@@ -103,3 +103,58 @@ def test_the_native_env_refuses_autoreset_off():
 
     with pytest.raises(ValueError, match="autoreset cannot be set"):
         PilocTorchRLEnv(2, autoreset=False)
+
+
+def test_the_native_env_restarts_finished_worlds_as_torchrl_generic_reset_does():
+    from torchrl.envs import EnvBase
+
+    from piloc.env.torchrl_env import PilocTorchRLEnv
+    from piloc.maps import load_dungeon
+    from piloc.sim.config import WorldConfig
+
+    # One target each: the worlds end at different steps, so a step ends some and not others.
+    native = PilocTorchRLEnv(8, world=WorldConfig(n_targets=1), maps=load_dungeon("test").grids[:8], seed=5)
+    root = native.reset()
+    for _ in range(250):
+        native.rand_action(root)
+        step = native.step(root)
+        if step["next", "done"].any():
+            break
+        root = native.step_mdp(step)
+    assert step["next", "done"].any() and not step["next", "done"].all(), "some worlds, not all, ended"
+    last_grid = step["next", "agents", "observation", "grid"].clone()
+    fast = native.maybe_reset(native.step_mdp(step))
+    generic = EnvBase.maybe_reset(native, native.step_mdp(step))
+    assert set(fast.keys(True, True)) == set(generic.keys(True, True))
+    for key in generic.keys(True, True):
+        assert torch.equal(fast[key], generic[key]), key
+    assert not fast["done"].any()
+    ended = step["next", "done"].squeeze(-1)
+    assert not torch.equal(fast["agents", "observation", "grid"][ended], last_grid[ended]), "new episodes"
+    assert torch.equal(step["next", "agents", "observation", "grid"], last_grid), "the step keeps its last observation"
+
+
+def test_a_partial_reset_restarts_the_worlds_it_names_and_no_others():
+    native, twin = native_and_twin(max_steps=50)
+    root = native.reset()
+    for _ in range(5):
+        native.rand_action(root)
+        _, root = native.step_and_maybe_reset(root)
+    before = root["agents", "observation", "grid"].clone()
+    ask = torch.tensor([[True], [False], [False], [True]])
+    root.set("_reset", ask)
+    after = native.reset(root)
+    grid = after["agents", "observation", "grid"]
+    assert torch.equal(grid[1:3], before[1:3]), "the worlds not named go on"
+    # The named ones start the episode their seed stream gives next: the batched env, cut the same way.
+    twin.reset(seed=5)
+    twin.restart(torch.tensor([True, True, True, True]))
+    assert torch.equal(grid[[0, 3]], twin.observation["grid"][[0, 3]])
+    assert int(native.piloc_env.sim.step_count[0]) == 0 and int(native.piloc_env.sim.step_count[1]) == 5
+
+
+def test_restart_refuses_a_mask_of_the_wrong_shape():
+    _, twin = native_and_twin()
+    twin.reset(seed=0)
+    with pytest.raises(ValueError, match=r"restart mask must be bool \(4,\)"):
+        twin.restart(torch.ones(3, dtype=torch.bool))

@@ -225,6 +225,35 @@ class PilocEnv:
         self._needs_reset = False
         return self.observation
 
+    def restart(self, mask) -> dict[str, torch.Tensor]:
+        """Cut the masked environments' episodes short and start their next ones.
+
+        What auto-reset does to an episode that ended, for episodes that did
+        not: each masked environment draws its next episode from its own
+        seed stream, the others go on untouched. The cut episodes are not
+        reported to episode observers and appear in no ``info["final"]``.
+
+        Args:
+            mask: bool [B], True for the environments to restart.
+        Returns:
+            the observation dict (live buffers).
+        """
+        if self._needs_reset:
+            raise RuntimeError("call reset() before restart()")
+        mask = torch.as_tensor(mask)
+        if mask.dtype != torch.bool or tuple(mask.shape) != (self.batch_size,):
+            raise ValueError(f"restart mask must be bool ({self.batch_size},), got {mask.dtype} {tuple(mask.shape)}")
+        ids = mask.nonzero().squeeze(1).to(self.device)
+        if ids.numel():
+            chosen = mask.to(torch.uint8).to(self.device)
+            self.sim.next_episode(chosen)
+            self._reset_masked(chosen, None)
+            self.active[ids] = 1
+            self.episode_return[ids] = 0
+            self.episode_messages[ids] = 0
+            self.episode_bytes[ids] = 0
+        return self.observation
+
     def step(self, actions: torch.Tensor):
         """Advance every environment one step.
 

@@ -21,13 +21,21 @@ reads and writes (TorchRL's multi-agent layout, one group ``"agents"``):
 Auto-reset, the TorchRL way: piloc resets a finished world inside the same
 step; this env returns that world's *last* observation under ``"next"``
 (from ``info["final"]``) and its *first* observation of the new episode
-when TorchRL then calls ``reset`` with a ``"_reset"`` mask, so no world
-steps twice and none is reset twice.
+in the next step's root (``maybe_reset``, or ``reset`` with a ``"_reset"``
+mask), so no world steps twice and none is reset twice. A ``"_reset"``
+mask that names a world still in its episode cuts that episode short
+(:meth:`piloc.env.PilocEnv.restart`).
 
 Copies: the simulator's buffers are torch tensors already (no numpy
 conversion); each step copies them once into the step's TensorDict,
 because the next step rewrites them in place and TorchRL keeps what a step
-returns (a rollout stacks them).
+returns (a rollout stacks them). A step in which some worlds ended costs
+one more copy: ``step_and_maybe_reset`` hands back two TensorDicts, the
+step's (``"next"`` holds the last observation) and the next step's root
+(the first observation of the new episode), which must not share memory.
+:meth:`PilocTorchRLEnv.maybe_reset` makes that root from the rows it kept
+in the step; TorchRL's generic partial reset would merge every leaf with
+``torch.where``, about ten times slower at ``B=1024``.
 """
 
 from __future__ import annotations
@@ -71,6 +79,10 @@ class PilocTorchRLEnv(EnvBase):
         super().__init__(batch_size=torch.Size([self.piloc_env.batch_size]), device=self.piloc_env.device)
         self._seed = int(seed)
         self._started = False
+        # (env_ids, their first observation) from the last step that ended episodes (maybe_reset).
+        self._restarted = None
+        # bool [B]: the worlds whose episode started since the last step (a partial reset skips them).
+        self._fresh = torch.ones(self.piloc_env.batch_size, dtype=torch.bool)
         self._make_specs()
 
     # ---------------------------------------------------------------- specs
@@ -103,61 +115,110 @@ class PilocTorchRLEnv(EnvBase):
             self._seed = int(seed)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        partial = tensordict is not None and "_reset" in tensordict.keys()
-        if not (partial and self._started):
+        requested = None if tensordict is None else tensordict.get("_reset", None)
+        if requested is None or not self._started:
             # A full reset: every world starts the episode its seed gives (piloc.env seeding).
             self.piloc_env.reset(seed=self._seed)
             self._started = True
-        # After a partial reset request the finished worlds already started their next
-        # episode inside the last step (auto-reset): their live buffers hold its first observation.
+            self._fresh.fill_(True)
+        else:
+            # A partial one: the worlds that ended in the last step started their next episode
+            # inside it (auto-reset); the others asked for are cut short here, the same way.
+            cut = requested.reshape(self.piloc_env.batch_size) & ~self._fresh
+            if bool(cut.any()):
+                self.piloc_env.restart(cut)
+                self._fresh |= cut
+        self._restarted = None
         observation = self._observation_now()
         done = torch.zeros((self.piloc_env.batch_size, 1), dtype=torch.bool)
-        out = TensorDict({**observation, "done": done, "terminated": done.clone(), "truncated": done.clone()},
-                         batch_size=self.batch_size)
-        return out
+        for key in ("done", "terminated", "truncated"):
+            observation.set(key, done.clone())
+        return observation
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get((GROUP, "action"))
         _, reward, terminated, truncated, info = self.piloc_env.step(actions)
         observation = self._observation_now()
         final = info.get("final")
+        self._restarted = None
+        self._fresh = (terminated | truncated).clone()
         if final is not None:
-            # The worlds that ended were reset in this step: "next" must show their last observation.
-            self._put_final(observation, final)
-        observation[GROUP]["reward"] = reward.unsqueeze(-1).clone()
-        done = (terminated | truncated).unsqueeze(-1)
-        return TensorDict({**observation, "done": done, "terminated": terminated.unsqueeze(-1).clone(),
-                           "truncated": truncated.unsqueeze(-1).clone()}, batch_size=self.batch_size)
+            # The worlds that ended were reset inside this step: keep the first observation of
+            # their new episode for maybe_reset, and show their last one under "next".
+            ids = final["env_ids"]
+            self._restarted = (ids, observation[ids])
+            observation[ids] = self._final_observation(final)
+        observation.set((GROUP, "reward"), reward.unsqueeze(-1).clone())
+        observation.set("terminated", terminated.unsqueeze(-1).clone())
+        observation.set("truncated", truncated.unsqueeze(-1).clone())
+        observation.set("done", (terminated | truncated).unsqueeze(-1))
+        return observation
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The next step's root after :meth:`step`: the finished worlds' first observation.
+
+        piloc reset the finished worlds inside the step, so nothing is
+        stepped or reset here: the root is ``tensordict`` (the step's
+        ``"next"``, through ``step_mdp``) with the rows of those worlds
+        replaced by the first observation the step kept, in new tensors,
+        so the step's own output keeps the last observation. Any other
+        input (a done mask that is not the last step's) goes through
+        TorchRL's generic partial reset, which gives the same result.
+        """
+        restarted, self._restarted = self._restarted, None
+        done = tensordict.get("done", None)
+        if restarted is None or done is None or not torch.equal(done.squeeze(-1).nonzero().squeeze(-1), restarted[0]):
+            return super().maybe_reset(tensordict)
+        ids, first = restarted
+        root = tensordict.copy()  # new containers over the same leaves; the leaves we change are new tensors
+        for key in first.keys(include_nested=True, leaves_only=True):
+            leaf = root.get(key).clone()
+            leaf[ids] = first.get(key)
+            root.set(key, leaf)
+        changed = set(first.keys(include_nested=True, leaves_only=True))
+        for key in ("done", "terminated", "truncated"):
+            # Only the worlds that ended were done, and they have just started again.
+            root.set(key, torch.zeros_like(done))
+            changed.add(key)
+        for key in root.keys(include_nested=True, leaves_only=True):
+            if key not in changed:
+                # What else the root carries (the last action): zero for the new episodes,
+                # as TorchRL's generic reset pads it.
+                leaf = root.get(key).clone()
+                leaf[ids] = 0
+                root.set(key, leaf)
+        return root
 
     # ---------------------------------------------------------------- helpers
-    def _observation_now(self) -> dict:
+    def _observation_now(self) -> TensorDict:
         """Copies of the live buffers in the specs' layout, the action mask computed from them."""
         env = self.piloc_env
         grid = env.observation["grid"].clone()
         # The simulator knows where the agents are; reading it off the trail would cost an argmax per step.
         cells = env.sim.positions.to(torch.int64)
         mask = action_mask(grid[:, :, 0], cells[..., 0], cells[..., 1])
-        self.action_spec[GROUP, "action"].update_mask(mask)
+        # The spec keeps its own copy: a step writes the finished worlds' last masks over these rows,
+        # while the spec must hold what the next action is drawn from (the new episodes' first).
+        self.action_spec[GROUP, "action"].update_mask(mask.clone())
         per_agent = {"grid": grid}
         if "pheromone" in self.observation_keys_present:
             per_agent["pheromone"] = env.observation["pheromone"].clone()
-        B, U = env.batch_size, env.n_agents
-        return {
-            GROUP: TensorDict({"observation": TensorDict(per_agent, batch_size=(B, U)), "action_mask": mask},
-                              batch_size=(B, U)),
-            "state": env.observation["state"].clone(),
-            "targets_found": env.sim.targets_found.to(torch.int64).unsqueeze(-1),
-        }
+        return self._as_tensordict(per_agent, mask, env.observation["state"].clone(),
+                                   env.sim.targets_found.to(torch.int64).unsqueeze(-1))
 
-    def _put_final(self, observation: dict, final: dict) -> None:
-        """Write the finished worlds' last observation (``info["final"]``) over their first new one."""
-        ids = final["env_ids"]
-        agents = observation[GROUP]
+    def _final_observation(self, final: dict) -> TensorDict:
+        """The finished worlds' last observation (``info["final"]``), D rows in the specs' layout."""
         last = final["observation"]
-        agents["observation", "grid"][ids] = last["grid"]
-        if "pheromone" in self.observation_keys_present:
-            agents["observation", "pheromone"][ids] = last["pheromone"]
-        observation["state"][ids] = last["state"]
+        per_agent = {key: last[key] for key in self.observation_keys_present}
         rows, cols = agent_cells(last["grid"][:, :, 2])
-        agents["action_mask"][ids] = action_mask(last["grid"][:, :, 0], rows, cols)
-        observation["targets_found"][ids] = final["targets_found"].to(torch.int64).unsqueeze(-1)
+        mask = action_mask(last["grid"][:, :, 0], rows, cols)
+        return self._as_tensordict(per_agent, mask, last["state"],
+                                   final["targets_found"].to(torch.int64).unsqueeze(-1))
+
+    def _as_tensordict(self, per_agent: dict, mask: torch.Tensor, state: torch.Tensor,
+                       targets_found: torch.Tensor) -> TensorDict:
+        """The observation entries of a step for ``D`` worlds (``D = B`` or the finished ones)."""
+        D, U = state.shape[0], self.piloc_env.n_agents
+        agents = TensorDict({"observation": TensorDict(per_agent, batch_size=(D, U)), "action_mask": mask},
+                            batch_size=(D, U))
+        return TensorDict({GROUP: agents, "state": state, "targets_found": targets_found}, batch_size=(D,))
