@@ -167,26 +167,21 @@ class PilocTorchRLEnv(EnvBase):
         """
         restarted, self._restarted = self._restarted, None
         done = tensordict.get("done", None)
-        if restarted is None or done is None or not torch.equal(done.squeeze(-1).nonzero().squeeze(-1), restarted[0]):
+        if restarted is None or done is None or not torch.equal(done.reshape(-1).nonzero().reshape(-1), restarted[0]):
             return super().maybe_reset(tensordict)
         ids, first = restarted
-        root = tensordict.copy()  # new containers over the same leaves; the leaves we change are new tensors
-        for key in first.keys(include_nested=True, leaves_only=True):
+        kept = set(first.keys(include_nested=True, leaves_only=True))
+        root = tensordict.copy()  # new containers over the same leaves; each leaf changed below is a new tensor
+        for key in list(root.keys(include_nested=True, leaves_only=True)):
+            if key in ("done", "terminated", "truncated"):
+                # Only the worlds that ended were done, and they have just started again.
+                root.set(key, torch.zeros_like(done))
+                continue
             leaf = root.get(key).clone()
-            leaf[ids] = first.get(key)
+            # What the root carries besides the observation (the last action) is zero for the
+            # new episodes, as TorchRL's generic reset pads it.
+            leaf[ids] = first.get(key) if key in kept else 0
             root.set(key, leaf)
-        changed = set(first.keys(include_nested=True, leaves_only=True))
-        for key in ("done", "terminated", "truncated"):
-            # Only the worlds that ended were done, and they have just started again.
-            root.set(key, torch.zeros_like(done))
-            changed.add(key)
-        for key in root.keys(include_nested=True, leaves_only=True):
-            if key not in changed:
-                # What else the root carries (the last action): zero for the new episodes,
-                # as TorchRL's generic reset pads it.
-                leaf = root.get(key).clone()
-                leaf[ids] = 0
-                root.set(key, leaf)
         return root
 
     # ---------------------------------------------------------------- helpers
