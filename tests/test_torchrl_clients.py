@@ -158,3 +158,26 @@ def test_restart_refuses_a_mask_of_the_wrong_shape():
     twin.reset(seed=0)
     with pytest.raises(ValueError, match=r"restart mask must be bool \(4,\)"):
         twin.restart(torch.ones(3, dtype=torch.bool))
+
+
+def test_torchrl_collector_gathers_consistent_steps_across_episode_ends():
+    from tensordict.nn import TensorDictModule
+    from torchrl.collectors import Collector
+
+    native, _ = native_and_twin()
+    # A policy that reads the action mask: the first move it allows.
+    first_allowed = TensorDictModule(lambda mask: mask.to(torch.uint8).argmax(-1), in_keys=[("agents", "action_mask")],
+                                     out_keys=[("agents", "action")])
+    collector = Collector(native, first_allowed, frames_per_batch=4 * 30, total_frames=4 * 30,
+                          auto_register_policy_transforms=False)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch.batch_size == (4, 30)
+    grid, after = batch["agents", "observation", "grid"], batch["next", "agents", "observation", "grid"]
+    done = batch["next", "done"].squeeze(-1)
+    assert int(done.sum()) == 8, "every world ended two episodes (12 steps each)"
+    for b in range(4):
+        for t in range(29):
+            # A step's "next" is the following root, unless the episode ended there: then a new one starts.
+            assert torch.equal(grid[b, t + 1], after[b, t]) != bool(done[b, t]), (b, t)
+    assert batch["agents", "action_mask"].gather(-1, batch["agents", "action"].unsqueeze(-1)).all()
