@@ -181,3 +181,28 @@ def test_torchrl_collector_gathers_consistent_steps_across_episode_ends():
             # A step's "next" is the following root, unless the episode ended there: then a new one starts.
             assert torch.equal(grid[b, t + 1], after[b, t]) != bool(done[b, t]), (b, t)
     assert batch["agents", "action_mask"].gather(-1, batch["agents", "action"].unsqueeze(-1)).all()
+
+
+def test_bench_clients_measures_the_three_ways_and_counts_the_steps_that_end_episodes():
+    from piloc.bench.clients_bench import format_table, measure
+
+    row = measure(8, steps=3, repeats=2, targets=1)
+    assert row["batch"] == 8 and row["targets"] == 1
+    for way in ("plain", "copy", "torchrl"):
+        assert row[f"{way}_agent_steps_per_s"] > 0
+    assert row["torchrl_over_plain"] == row["torchrl_agent_steps_per_s"] / row["plain_agent_steps_per_s"]
+    ended, timed = map(int, row["steps_with_ends"].split("/"))
+    assert timed == 6 and 0 <= ended <= timed
+    table = format_table([row])
+    assert table.splitlines()[0].startswith("| B | targets |") and "| 8 | 1 |" in table
+
+
+def test_bench_clients_refuses_a_target_count_below_one():
+    import argparse
+
+    from piloc.bench.clients_bench import add_arguments, run
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    with pytest.raises(ValueError, match="--targets must be positive"):
+        run(parser.parse_args(["--targets", "0"]))
