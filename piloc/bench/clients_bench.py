@@ -71,7 +71,7 @@ def measure(batch: int, steps: int, repeats: int, targets: int = 6) -> dict:
     for run in ways.values():  # warm-up: compile, fault the pages in
         run()
     seconds = {name: [] for name in ways}
-    steps_with_ends = 0
+    steps_with_ends = 0  # count the timed blocks only, not the warm-up
     for _ in range(repeats):
         for name, run in ways.items():
             start = time.perf_counter()

@@ -243,15 +243,9 @@ class PilocEnv:
         mask = torch.as_tensor(mask)
         if mask.dtype != torch.bool or tuple(mask.shape) != (self.batch_size,):
             raise ValueError(f"restart mask must be bool ({self.batch_size},), got {mask.dtype} {tuple(mask.shape)}")
-        ids = mask.nonzero().squeeze(1).to(self.device)
-        if ids.numel():
-            chosen = mask.to(torch.uint8).to(self.device)
-            self.sim.next_episode(chosen)
-            self._reset_masked(chosen, None)
-            self.active[ids] = 1
-            self.episode_return[ids] = 0
-            self.episode_messages[ids] = 0
-            self.episode_bytes[ids] = 0
+        mask = mask.to(self.device)
+        if bool(mask.any()):
+            self._next_episodes(mask, mask.nonzero().squeeze(1))
         return self.observation
 
     def step(self, actions: torch.Tensor):
@@ -329,12 +323,7 @@ class PilocEnv:
             }
             self._tell_observers(info["final"])
             if self.autoreset:
-                done_mask = done.to(torch.uint8)
-                sim.next_episode(done_mask)
-                self._reset_masked(done_mask, None)
-                self.episode_return[ids] = 0
-                self.episode_messages[ids] = 0
-                self.episode_bytes[ids] = 0
+                self._next_episodes(done, ids)
             else:
                 self.active[ids] = 0
         return self.observation, reward, terminated, truncated, info
@@ -401,6 +390,16 @@ class PilocEnv:
         self.reward.reset(mask)
         if self.planner is not None:
             self._call_plugin("fallback planner", "reset", self.planner.reset, mask)
+
+    def _next_episodes(self, mask: torch.Tensor, ids: torch.Tensor) -> None:
+        """Start the next episode of each environment in bool ``mask`` [B] (``ids`` its indices)."""
+        chosen = mask.to(torch.uint8)
+        self.sim.next_episode(chosen)
+        self._reset_masked(chosen, None)
+        self.active[ids] = 1
+        self.episode_return[ids] = 0
+        self.episode_messages[ids] = 0
+        self.episode_bytes[ids] = 0
 
     def _tell_observers(self, final: dict) -> None:
         if not self.observers:

@@ -79,10 +79,10 @@ class PilocTorchRLEnv(EnvBase):
         super().__init__(batch_size=torch.Size([self.piloc_env.batch_size]), device=self.piloc_env.device)
         self._seed = int(seed)
         self._started = False
-        # (env_ids, their first observation) from the last step that ended episodes (maybe_reset).
-        self._restarted = None
         # bool [B]: the worlds whose episode started since the last step (a partial reset skips them).
         self._fresh = torch.ones(self.piloc_env.batch_size, dtype=torch.bool)
+        # The first observation of the worlds the last step restarted (rows of _fresh), for maybe_reset.
+        self._first_rows = None
         self._make_specs()
 
     # ---------------------------------------------------------------- specs
@@ -128,7 +128,7 @@ class PilocTorchRLEnv(EnvBase):
             if bool(cut.any()):
                 self.piloc_env.restart(cut)
                 self._fresh |= cut
-        self._restarted = None
+        self._first_rows = None
         observation = self._observation_now()
         done = torch.zeros((self.piloc_env.batch_size, 1), dtype=torch.bool)
         for key in ("done", "terminated", "truncated"):
@@ -140,18 +140,18 @@ class PilocTorchRLEnv(EnvBase):
         _, reward, terminated, truncated, info = self.piloc_env.step(actions)
         observation = self._observation_now()
         final = info.get("final")
-        self._restarted = None
-        self._fresh = (terminated | truncated).clone()
+        self._fresh = terminated | truncated
+        self._first_rows = None
         if final is not None:
             # The worlds that ended were reset inside this step: keep the first observation of
             # their new episode for maybe_reset, and show their last one under "next".
             ids = final["env_ids"]
-            self._restarted = (ids, observation[ids])
+            self._first_rows = observation[ids]
             observation[ids] = self._final_observation(final)
-        observation.set((GROUP, "reward"), reward.unsqueeze(-1).clone())
-        observation.set("terminated", terminated.unsqueeze(-1).clone())
-        observation.set("truncated", truncated.unsqueeze(-1).clone())
-        observation.set("done", (terminated | truncated).unsqueeze(-1))
+        observation.set((GROUP, "reward"), reward.unsqueeze(-1).clone())  # the env's buffer, rewritten next step
+        observation.set("terminated", terminated.unsqueeze(-1))
+        observation.set("truncated", truncated.unsqueeze(-1))
+        observation.set("done", self._fresh.unsqueeze(-1).clone())  # TorchRL may write into what it is given
         return observation
 
     def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -165,11 +165,11 @@ class PilocTorchRLEnv(EnvBase):
         input (a done mask that is not the last step's) goes through
         TorchRL's generic partial reset, which gives the same result.
         """
-        restarted, self._restarted = self._restarted, None
+        first, self._first_rows = self._first_rows, None
         done = tensordict.get("done", None)
-        if restarted is None or done is None or not torch.equal(done.reshape(-1).nonzero().reshape(-1), restarted[0]):
+        if first is None or done is None or not torch.equal(done.reshape(-1), self._fresh):
             return super().maybe_reset(tensordict)
-        ids, first = restarted
+        ids = self._fresh.nonzero().squeeze(1)
         kept = set(first.keys(include_nested=True, leaves_only=True))
         root = tensordict.copy()  # new containers over the same leaves; each leaf changed below is a new tensor
         for key in list(root.keys(include_nested=True, leaves_only=True)):
