@@ -5,8 +5,10 @@
 #
 # 1. the Taichi kernels against the numpy reference, on world.backend=cuda;
 # 2. piloc bench sim on CUDA up to B=16384, beside the CPU at B=1024;
-# 3. piloc bench train (the trainer runs on the CPU in this version);
-# 4. three minutes of training of the default experiment.
+# 3. piloc bench train with simulator and network on the GPU, beside the CPU trainer;
+# 4. three minutes of training of the default experiment on the GPU;
+# 5. the shipped policy evaluated on the GPU and on the CPU (the same 250 scenarios);
+# 6. the CUDA tests (tests/test_cuda.py).
 # It sets up .venv with run.sh's steps first. Each part's output goes to the
 # file as it finishes, so a part that fails leaves the ones before it.
 set -uo pipefail
@@ -42,8 +44,19 @@ run_part() {  # title, command...: the command's stdout in the file, its exit st
 run_part "Kernels against the numpy reference on CUDA" $python -m piloc.sim.reference_check --backend cuda
 run_part "Simulator on CUDA" $piloc bench sim --backend cuda --sizes 1024 4096 16384 --repeats 1 --steps 60
 run_part "Simulator on this machine's CPU" $piloc bench sim --sizes 1024 --repeats 1 --steps 60
-run_part "Training speed (piloc bench train, CPU trainer)" $piloc bench train --repeats 1
-run_part "Three minutes of training" $piloc train piloc --run-dir "$(dirname "$out")/gpu-check-run" \
-    train.time_limit_minutes=3 train.total_env_steps=100000000 train.progress=false
-tail -3 "$(dirname "$out")/gpu-check-run/metrics.csv" 2>/dev/null | cut -d, -f1-6 | sed 's/^/    /' >>"$out"
+run_part "Training speed on the GPU (piloc bench train)" $piloc bench train --repeats 1 \
+    world.backend=cuda train.device=cuda
+run_part "Training speed on this machine's CPU (piloc bench train)" $piloc bench train --repeats 1
+run="$(dirname "$out")/gpu-check-run"
+rm -rf "$run"
+run_part "Three minutes of training on the GPU" $piloc train piloc --run-dir "$run" world.backend=cuda \
+    train.device=cuda train.time_limit_minutes=3 train.total_env_steps=100000000 train.progress=false
+{ echo "metrics.csv, the last rows (update, env_steps, agent_steps, wall_time, agent_steps_per_s, episodes):"
+  tail -3 "$run/metrics.csv" 2>/dev/null | cut -d, -f1-6 | sed 's/^/    /'; } >>"$out"
+run_part "The shipped policy evaluated on the GPU" $piloc eval --policy checkpoint \
+    --checkpoint piloc/policies/piloc.pt --out "$(dirname "$out")/gpu-check-eval-cuda" \
+    world.backend=cuda eval.device=cuda
+run_part "The shipped policy evaluated on the CPU" $piloc eval --policy checkpoint \
+    --checkpoint piloc/policies/piloc.pt --out "$(dirname "$out")/gpu-check-eval-cpu"
+run_part "The CUDA tests" $python -m pytest -q -rs tests/test_cuda.py
 echo "wrote $out"

@@ -183,7 +183,7 @@ class ConstantPolicy:
     """Stands in for the trainer's loaded policy: always moves right."""
 
     def __init__(self):
-        self.calls = []
+        self.calls, self.devices = [], []
 
     def act(self, observation, deterministic):
         self.calls.append(deterministic)
@@ -195,7 +195,11 @@ class ConstantPolicy:
 def fake_loader(monkeypatch):
     loaded = ConstantPolicy()
     module = types.ModuleType("piloc.train.policy")
-    module.load_policy = lambda path: loaded
+    def load_policy(path, device="cpu"):
+        loaded.devices.append(device)
+        return loaded
+
+    module.load_policy = load_policy
     monkeypatch.setitem(sys.modules, "piloc.train.policy", module)
     return loaded
 
@@ -206,6 +210,7 @@ def test_a_checkpoint_policy_is_driven_through_load_policy(config, tmp_path, fak
     result = evaluate(config, make_policy("checkpoint", str(path)), tiny(scenarios=2, max_steps=5))
     assert result.policy == "piloc"
     assert fake_loader.calls and not any(fake_loader.calls), "sampled actions by default, as the paper's actor"
+    assert fake_loader.devices == ["cpu"], "the network computes on eval.device, the CPU by default"
 
 
 # ----------------------------------------------------------------- commands

@@ -456,3 +456,14 @@ def test_the_paper_model_trains_too(tmp_path):
     train(tiny_config(total_env_steps=4 * 8 * 2, network=TINY_PAPER_NET), WORLD, tmp_path, env_factory=tiny_env)
     model = load_model(tmp_path / "policy.pt")
     assert model.cfg.model == "paper" and not model.cfg.action_mask
+
+
+def test_a_run_folder_from_before_train_device_still_resumes(tmp_path):
+    """config.yaml files written before train.device existed lack the key; resuming them must work."""
+    train(tiny_config(total_env_steps=4 * 8 * 2), WORLD, tmp_path, env_factory=tiny_env)
+    config = tmp_path / "config.yaml"
+    text = config.read_text()
+    assert text.count("  device: cpu\n") == 1
+    config.write_text(text.replace("  device: cpu\n", ""))
+    row = train(tiny_config(total_env_steps=4 * 8 * 3), WORLD, tmp_path, resume=True, env_factory=tiny_env)
+    assert row["update"] == 3

@@ -46,7 +46,8 @@ def _load(args, **overrides):
                            n_agents=args.agents, **overrides)
     if args.checkpoint and args.policy != "checkpoint":
         raise ValueError(f"--checkpoint is only used with --policy checkpoint, not --policy {args.policy}")
-    policy = make_policy(args.policy, args.checkpoint, seed=eval_cfg.seed, deterministic=eval_cfg.deterministic)
+    policy = make_policy(args.policy, args.checkpoint, seed=eval_cfg.seed, deterministic=eval_cfg.deterministic,
+                         device=eval_cfg.device)
     return config, eval_cfg, policy
 
 

@@ -73,6 +73,9 @@ class EvalConfig:
     #: Checkpoint policies act greedily (argmax) when true; by default they sample
     #: from the actor's distribution, as the paper's actor does (seeded, so reproducible).
     deterministic: bool = False
+    #: Torch device of checkpoint policies' networks: "cpu" or "cuda" (an NVIDIA GPU).
+    #: The simulator runs where world.backend says (piloc.train.device).
+    device: str = field(default="cpu", metadata=allowed(choices=("cpu", "cuda")))
     #: Taichi CPU threads; None uses every core (set per worker by the experiment runner).
     threads: Optional[int] = field(default=None, metadata=allowed(1))
 

@@ -11,10 +11,10 @@ A policy acts for every agent of a batched :class:`piloc.env.PilocEnv`:
   also the finished (frozen) ones, whose actions the env ignores.
 
 :data:`POLICIES` maps the names the command line takes to factories
-``factory(checkpoint: str | None, seed: int, deterministic: bool) -> Policy``;
+``factory(checkpoint: str | None, seed: int, deterministic: bool, device: str) -> Policy``;
 :func:`make_policy` calls them.
 
-Trained checkpoints load through ``piloc.train.policy.load_policy(path)``,
+Trained checkpoints load through ``piloc.train.policy.load_policy(path, device=...)``,
 which must return an object with ``act(observation: dict[str, Tensor],
 deterministic: bool) -> int64 tensor [B, U]`` (the trainer's contract).
 """
@@ -104,15 +104,16 @@ class CheckpointPolicy:
         path: the checkpoint file.
         deterministic: greedy actions (True) or sampled ones.
         name: table label; default the file's stem.
+        device: where the network computes, "cpu" or "cuda" (``eval.device``).
     """
 
-    def __init__(self, path: str, deterministic: bool = False, name: str | None = None):
+    def __init__(self, path: str, deterministic: bool = False, name: str | None = None, device: str = "cpu"):
         self.path = str(path)
         if not Path(self.path).is_file():
             raise FileNotFoundError(f"checkpoint {self.path} does not exist; train one with the trainer or give --checkpoint PATH")
         self.deterministic = bool(deterministic)
         self.name = name or Path(self.path).stem
-        self.loaded = load_checkpoint(self.path)
+        self.loaded = load_checkpoint(self.path, device)
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):
@@ -123,8 +124,8 @@ class CheckpointPolicy:
             return self.loaded.act(observation, deterministic=self.deterministic)
 
 
-def load_checkpoint(path: str):
-    """``piloc.train.policy.load_policy(path)``, with a clear error while the trainer lacks it."""
+def load_checkpoint(path: str, device: str = "cpu"):
+    """``piloc.train.policy.load_policy(path, device=device)``, with a clear error while the trainer lacks it."""
     try:
         from piloc.train.policy import load_policy
     except ImportError as error:
@@ -132,35 +133,36 @@ def load_checkpoint(path: str):
             f"cannot load checkpoint {path}: piloc.train.policy.load_policy is not available ({error}); "
             "evaluate --policy frontier or random instead"
         ) from error
-    return load_policy(path)
+    return load_policy(path, device=device)
 
 
-def _random(checkpoint, seed, deterministic):
+def _random(checkpoint, seed, deterministic, device):
     return RandomPolicy(seed)
 
 
-def _frontier(checkpoint, seed, deterministic):
+def _frontier(checkpoint, seed, deterministic, device):
     return FrontierBaseline()
 
 
-def _omniscient(checkpoint, seed, deterministic):
+def _omniscient(checkpoint, seed, deterministic, device):
     from piloc.eval.omniscient import OmniscientReference
 
     return OmniscientReference()
 
 
-def _checkpoint(checkpoint, seed, deterministic):
+def _checkpoint(checkpoint, seed, deterministic, device):
     if not checkpoint:
         raise ValueError("policy 'checkpoint' needs a checkpoint path (--checkpoint PATH)")
-    return CheckpointPolicy(checkpoint, deterministic=deterministic)
+    return CheckpointPolicy(checkpoint, deterministic=deterministic, device=device)
 
 
-#: Policy factories by command-line name: ``factory(checkpoint, seed, deterministic) -> Policy``.
+#: Policy factories by command-line name: ``factory(checkpoint, seed, deterministic, device) -> Policy``.
 POLICIES = {"random": _random, "frontier": _frontier, "omniscient": _omniscient, "checkpoint": _checkpoint}
 
 
-def make_policy(name: str, checkpoint: str | None = None, seed: int = 0, deterministic: bool = False):
-    """Build the policy called ``name`` (a key of :data:`POLICIES`)."""
+def make_policy(name: str, checkpoint: str | None = None, seed: int = 0, deterministic: bool = False,
+                device: str = "cpu"):
+    """Build the policy called ``name`` (a key of :data:`POLICIES`); a network computes on ``device``."""
     if name not in POLICIES:
         raise ValueError(f"policy {name!r} is not known; allowed: {', '.join(POLICIES)}")
-    return POLICIES[name](checkpoint, seed, deterministic)
+    return POLICIES[name](checkpoint, seed, deterministic, device)

@@ -89,13 +89,13 @@ def _environment_options() -> dict:
 def require_cpu_backend(backend: str, who: str) -> None:
     """Refuse a GPU simulator where ``who`` (the trainer, the evaluator) computes on the CPU only.
 
-    The simulator and ``piloc bench sim`` take ``world.backend=cuda``; the
-    trainers and the evaluator keep their networks, buffers and view kernels
-    on the CPU in this version, so they say so instead of failing mid-run.
+    The simulator, MAPPO and the evaluator take ``world.backend=cuda``; the
+    off-policy trainers keep their replay buffers on the CPU and read the
+    simulator's tensors there, so they say so instead of failing mid-run.
     """
     if backend != "cpu":
-        raise ValueError(f"world.backend={backend}: {who} runs on the CPU only in this version (the simulator "
-                         "and piloc bench sim take world.backend=cuda); use world.backend=cpu")
+        raise ValueError(f"world.backend={backend}: {who} runs its simulator on the CPU only in this version "
+                         "(the simulator, MAPPO and the evaluator take world.backend=cuda); use world.backend=cpu")
 
 
 def taichi_started() -> bool:

@@ -69,7 +69,8 @@ def run_job(job: EvalJob) -> dict:
 
     config = load_config(job.experiment, list(job.overrides))
     eval_cfg = eval_config(config, **job.eval)
-    policy = make_policy(job.policy, job.checkpoint, seed=eval_cfg.seed, deterministic=eval_cfg.deterministic)
+    policy = make_policy(job.policy, job.checkpoint, seed=eval_cfg.seed, deterministic=eval_cfg.deterministic,
+                         device=eval_cfg.device)
     result = evaluate(config, policy, eval_cfg)
     result.labels = dict(job.labels, key=job.key)
     if job.out_dir:

@@ -58,16 +58,34 @@ def _cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
-def matmul_gflops(size: int = 2048, repeats: int = 5, dtype: torch.dtype = torch.float32) -> float:
-    """Best-of-``repeats`` ``size x size`` matmul rate in GFLOP/s in ``dtype``, on the current torch threads."""
-    a, b = torch.randn(size, size).to(dtype), torch.randn(size, size).to(dtype)
+def _synchronize(device: str) -> None:
+    if device == "cuda":
+        torch.cuda.synchronize()
+
+
+def matmul_gflops(size: int = 2048, repeats: int = 5, dtype: torch.dtype = torch.float32,
+                  device: str = "cpu") -> float:
+    """Best-of-``repeats`` ``size x size`` matmul rate in GFLOP/s in ``dtype`` on ``device`` (the CPU: on the current torch threads)."""
+    a = torch.randn(size, size).to(device=device, dtype=dtype)
+    b = torch.randn(size, size).to(device=device, dtype=dtype)
     a @ b
+    _synchronize(device)
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
         a @ b
+        _synchronize(device)
         best = min(best, time.perf_counter() - start)
     return 2 * size**3 / best / 1e9
+
+
+def _machine(cfg: TrainConfig) -> str:
+    """The CPU, the torch threads and, for ``train.device=cuda``, the GPU."""
+    text = (f"{_cpu_name()}, {os.cpu_count()} logical CPUs, train.torch_threads={cfg.torch_threads}, "
+            f"torch {torch.__version__}")
+    if cfg.device == "cuda":
+        text += f", train.device=cuda ({torch.cuda.get_device_name()})"
+    return text
 
 
 def update_flops_per_sample(model, observation: dict, scalars: torch.Tensor, samples: int = 64
@@ -75,8 +93,11 @@ def update_flops_per_sample(model, observation: dict, scalars: torch.Tensor, sam
     """(forward, forward + backward) FLOPs per agent-sample of the update's loss, actor and critic together."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    from piloc.train.device import module_device, moved
+
     picked = {key: value[:samples] for key, value in observation.items()}
-    inputs = model.prepare(picked["grid"], picked.get("pheromone"), picked.get("state"), scalars[:samples])
+    inputs = moved(model.prepare(picked["grid"], picked.get("pheromone"), picked.get("state"), scalars[:samples]),
+                   module_device(model))
     n = picked["grid"].shape[0] * picked["grid"].shape[1]
     with FlopCounterMode(display=False) as forward:
         logits = model.logits_of(inputs)
@@ -102,7 +123,7 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     # Validation is timed on its own below, not inside the training updates.
     cfg = dataclasses.replace(train_cfg or TrainConfig(), progress=False, checkpoint_every=10**9, validate_every=0)
     validate_every = (train_cfg or TrainConfig()).validate_every
-    precision = mappo.resolve_precision(cfg.precision)
+    precision = mappo.resolve_precision(cfg.precision, cfg.device)
     cfg.total_env_steps = (warmup + updates) * cfg.steps_per_update
     world = world_cfg or WorldConfig()
     marks = {}
@@ -116,20 +137,21 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
         threads = torch.get_num_threads()
         torch.set_num_threads(cfg.torch_threads)
         try:
-            peaks = {"float32": matmul_gflops(), "bfloat16": matmul_gflops(dtype=torch.bfloat16)}
+            peaks = {"float32": matmul_gflops(device=cfg.device),
+                     "bfloat16": matmul_gflops(dtype=torch.bfloat16, device=cfg.device)}
             env = mappo.default_env_factory(world, min(cfg.num_envs, 32))
             observation = {key: value.clone() for key, value in env.reset(seed=0).items()}
             for _ in range(world.max_steps // 4):  # a lived-in observation, not a blank one
                 env.step(torch.randint(0, 4, (env.batch_size, env.n_agents)))
             observation = {key: value.clone() for key, value in env.observation.items()}
             scalars = critic_scalars(env.sim.targets_found, env.sim.step_count, world.n_targets, world.max_steps)
-            model = build_model(cfg.network, observation, world.pheromone_max)
+            model = build_model(cfg.network, observation, world.pheromone_max).to(cfg.device)
             forward_flops, train_flops = update_flops_per_sample(model, observation, scalars)
             validation_seconds = float("nan")
             if validate_every:
                 validator = Validator(mappo.default_validation_env_factory(world, cfg.validation_scenarios),
                                       cfg.validation_scenarios, cfg.validation_seed, world.max_steps)
-                policy = ModelPolicy(model, 0, mappo.autocast_for(precision))
+                policy = ModelPolicy(model, 0, mappo.autocast_for(precision, cfg.device))
                 validator.run(policy)  # compiles the kernels for this batch size
                 validation_seconds = validator.run(policy).seconds
         finally:
@@ -143,8 +165,7 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     peak = peaks[precision]
     seconds_per_update = wall / updates
     return {
-        "machine": f"{_cpu_name()}, {os.cpu_count()} logical CPUs, train.torch_threads={cfg.torch_threads}, "
-                   f"torch {torch.__version__}",
+        "machine": _machine(cfg),
         "config": f"num_envs={cfg.num_envs}, rollout_length={cfg.rollout_length}, epochs={cfg.epochs}, "
                   f"minibatches={cfg.minibatches}, model={cfg.network.model}, "
                   f"critic_input={cfg.network.critic_input}, precision={precision} (train.precision="

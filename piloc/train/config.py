@@ -16,6 +16,8 @@ CRITIC_INPUTS = ("state", "state+local", "local")
 #: The models ``train.network.model`` chooses from (``configs/model/``).
 MODELS = ("egocentric", "paper")
 PRECISIONS = ("auto", "float32", "bfloat16")
+#: Torch devices of the networks (piloc.train.device).
+DEVICES = ("cpu", "cuda")
 #: The trainers ``train.algo`` chooses from (``configs/algo/``).
 ALGOS = ("mappo", "qmix", "masac")
 TARGET_UPDATES = ("polyak", "hard")
@@ -316,6 +318,10 @@ class TrainConfig:
     #: or "auto": bfloat16 where the CPU has AMX, else float32 (the run's metrics.csv
     #: and policy files record which ran).
     precision: str = field(default="auto", metadata=allowed(choices=PRECISIONS))
+    #: Torch device of the network, its optimiser and the rollout storage: "cpu" or
+    #: "cuda" (an NVIDIA GPU; MAPPO only). Independent of world.backend, which says
+    #: where the simulator runs (piloc.train.device).
+    device: str = field(default="cpu", metadata=allowed(choices=DEVICES))
 
     # ------------------------------------------------------------ validation (piloc.train.validation)
     #: Validate every this many updates (and after the last); 0 turns validation off.
@@ -346,6 +352,9 @@ class TrainConfig:
             raise ConfigError(
                 f"train.curriculum_start={self.curriculum_start} is above train.curriculum_max={self.curriculum_max}"
             )
+        if self.algo != "mappo" and self.device != "cpu":
+            raise ConfigError(f"train.device={self.device} is for algo=mappo; algo={self.algo} keeps its networks "
+                              "and replay buffer on the CPU in this version (use train.device=cpu)")
         if self.algo != "mappo" and self.precision == "bfloat16":
             raise ConfigError(f"train.precision=bfloat16 is for algo=mappo; algo={self.algo} trains in float32 "
                               "(use precision auto or float32)")

@@ -49,6 +49,7 @@ from torch import nn
 from piloc.train import features as feat
 from piloc.train import view_kernels as views
 from piloc.train.config import EgocentricModelConfig, NetworkConfig
+from piloc.train.device import module_device, moved
 
 N_ACTIONS = 4
 
@@ -216,13 +217,16 @@ class EgocentricActorCritic(nn.Module):
         return value.reshape(e, u).float()
 
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
-        """Actor logits float32 [E, U, 4] for ``grid`` uint8 [E, U, 3, N, N], ``pheromone`` [E, U, l, l]."""
-        return self.logits_of(self.prepare(grid, pheromone))
+        """Actor logits float32 [E, U, 4] for ``grid`` uint8 [E, U, 3, N, N], ``pheromone`` [E, U, l, l].
+
+        The views are cut on the observation's device and computed on the model's.
+        """
+        return self.logits_of(moved(self.prepare(grid, pheromone), module_device(self)))
 
     def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None,
               scalars: torch.Tensor | None = None) -> torch.Tensor:
         """Critic values float32 [E, U] (normaliser units) for an observation."""
-        return self.value_of(self.prepare(grid, pheromone, state, scalars))
+        return self.value_of(moved(self.prepare(grid, pheromone, state, scalars), module_device(self)))
 
 
 def critic_scalars(targets_found: torch.Tensor, steps: torch.Tensor, n_targets: int, max_steps: int) -> torch.Tensor:

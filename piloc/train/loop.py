@@ -42,15 +42,19 @@ def seed_everything(seed: int) -> torch.Generator:
 def start_env(cfg: TrainConfig, world: WorldConfig, env_factory, curriculum):
     """The training env: ``env_factory(world copy, train.num_envs)``, its step limit set by ``curriculum``.
 
+    MAPPO takes any ``world.backend``; the off-policy trainers' replay
+    buffers read the simulator's tensors on the CPU, so they refuse a GPU one.
+
     The env gets its own copy of the world config, because the curriculum
     rewrites its ``max_steps``.
 
     Raises:
         ValueError: when the factory made another number of environments.
     """
-    from piloc.sim.backend import require_cpu_backend
+    if cfg.algo != "mappo":
+        from piloc.sim.backend import require_cpu_backend
 
-    require_cpu_backend(world.backend, "the trainer")
+        require_cpu_backend(world.backend, f"train.algo={cfg.algo}")
     env = env_factory(copy.deepcopy(world), cfg.num_envs)
     if env.batch_size != cfg.num_envs:
         raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")

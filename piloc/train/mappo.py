@@ -60,6 +60,7 @@ from piloc.train.checkpoints import (
     save_verified,
 )
 from piloc.train.config import TrainConfig
+from piloc.train.device import moved, torch_device
 from piloc.train.egocentric import critic_scalars
 from piloc.train.loop import (
     last_good_checkpoint,
@@ -81,7 +82,7 @@ CONFIG_NAME = "config.yaml"
 METRICS_NAME = "metrics.csv"
 # Config keys that may differ between a run and its resumption.
 RESUMABLE_CHANGES = {"total_env_steps", "checkpoint_every", "log_every", "progress", "torch_threads",
-                     "stop_at_curriculum_end", "validate_every", "time_limit_minutes"}
+                     "stop_at_curriculum_end", "validate_every", "time_limit_minutes", "device"}
 
 
 #: World keys a resume may change (where the simulator runs; results do not depend on it).
@@ -357,19 +358,25 @@ def cpu_has_amx() -> bool:
         return False
 
 
-def resolve_precision(precision: str) -> str:
-    """``train.precision`` with "auto" decided for this machine: "bfloat16" with AMX, else "float32"."""
-    if precision == "auto":
-        return "bfloat16" if cpu_has_amx() else "float32"
-    return precision
+def resolve_precision(precision: str, device: str = "cpu") -> str:
+    """``train.precision`` with "auto" decided for this machine and ``train.device``.
+
+    On the CPU: "bfloat16" with AMX, else "float32". On a GPU: "bfloat16"
+    where torch says the GPU supports it (NVIDIA Ampere and later), else "float32".
+    """
+    if precision != "auto":
+        return precision
+    if device == "cuda":
+        return "bfloat16" if torch.cuda.is_bf16_supported() else "float32"
+    return "bfloat16" if cpu_has_amx() else "float32"
 
 
-def autocast_for(precision: str):
-    """A factory of the forward passes' autocast context for a resolved ``train.precision``."""
+def autocast_for(precision: str, device: str = "cpu"):
+    """A factory of the forward passes' autocast context for a resolved ``train.precision`` on ``device``."""
     enabled = precision == "bfloat16"
 
     def context():
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
+        return torch.autocast(device, dtype=torch.bfloat16, enabled=enabled)
 
     return context
 
@@ -379,8 +386,13 @@ def _mean(values) -> float:
 
 
 def sample_actions(logits: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """Categorical samples int64 [E, U] and their log-probabilities from logits [E, U, 4]."""
-    log_probs = F.log_softmax(logits, dim=-1)
+    """Categorical samples int64 [E, U] and their log-probabilities from logits [E, U, 4].
+
+    The draw runs where ``generator`` is (the CPU): logits on another device
+    come over first, so one seed gives one stream on every device. Both
+    results are on the generator's device.
+    """
+    log_probs = F.log_softmax(logits.to(generator.device), dim=-1)
     flat = torch.multinomial(log_probs.exp().reshape(-1, logits.shape[-1]), 1, generator=generator)
     actions = flat.reshape(logits.shape[:-1])
     return actions, log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
@@ -496,16 +508,17 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     # ---------------------------------------------------------------- env, network, optimiser
     curriculum = Curriculum(cfg.curriculum_start, cfg.curriculum_increment, cfg.curriculum_max,
                             cfg.curriculum_patience, cfg.curriculum_reset_best)
+    device = torch_device(cfg.device, "train.device")
     env = start_env(cfg, world, env_factory or default_env_factory, curriculum)
     obs = env.reset(seed=cfg.seed)
     B, U = env.batch_size, env.n_agents
-    model = build_model(cfg.network, obs, world.pheromone_max)
+    model = build_model(cfg.network, obs, world.pheromone_max).to(device)
     checkpoint = load_verified(checkpoint_path, ("checkpoint",)) if resume else None
-    precision = resolve_precision(cfg.precision)
+    precision = resolve_precision(cfg.precision, device.type)
     if checkpoint is not None and cfg.precision == "auto":
         # Resume exactly: keep the arithmetic the run started with, wherever it resumes.
         precision = checkpoint["network"].get("precision", precision)
-    autocast = autocast_for(precision)
+    autocast = autocast_for(precision, device.type)
     optimizer = torch.optim.Adam([
         {"params": model.actor.parameters(), "lr": cfg.lr},
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
@@ -535,9 +548,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     G = world.n_targets
 
     def network_inputs(source, found, steps):
-        """Prepared inputs of an observation whose episodes have found ``found`` targets in ``steps`` steps."""
-        return model.prepare(source["grid"], source.get("pheromone"), source.get("state"),
-                             critic_scalars(found, steps, G, world.max_steps))
+        """Prepared inputs of an observation whose episodes have found ``found`` targets in ``steps`` steps.
+
+        Cut where the simulator's tensors are, then moved to the network's device.
+        """
+        return moved(model.prepare(source["grid"], source.get("pheromone"), source.get("state"),
+                                   critic_scalars(found, steps, G, world.max_steps)), device)
 
     def live_inputs():
         return network_inputs(obs, env.sim.targets_found, env.sim.step_count)
@@ -550,11 +566,14 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             return torch.bfloat16
         return value.dtype
 
-    storage = {key: torch.zeros((T, *value.shape), dtype=stored_dtype(key, value))
+    storage = {key: torch.zeros((T, *value.shape), dtype=stored_dtype(key, value), device=device)
                for key, value in live_inputs().items()}
+    # Actions and their log-probabilities stay where they are sampled (the CPU); the
+    # update moves each minibatch's share. Values, rewards and dones live with the network.
     actions = torch.zeros((T, B, U), dtype=torch.int64)
-    logprobs, values, rewards = (torch.zeros((T, B, U)) for _ in range(3))
-    dones = torch.zeros((T, B))
+    logprobs = torch.zeros((T, B, U))
+    values, rewards = (torch.zeros((T, B, U), device=device) for _ in range(2))
+    dones = torch.zeros((T, B), device=device)
 
     log = RunLog(run_dir, start_update if resume else None)
     total_updates = cfg.total_updates
@@ -588,8 +607,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 obs, reward, terminated, truncated, info = env.step(step_actions)
                 timers["simulator"] += time.perf_counter() - tock
                 timers["rollout_forward"] += tock - tick
-                rewards[t] = reward
-                dones[t] = (terminated | truncated).float()
+                rewards[t] = reward.to(device)
+                dones[t] = (terminated | truncated).float().to(device)
                 final = info.get("final")
                 if final is not None:
                     ids = final["env_ids"]
@@ -601,7 +620,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                         last_inputs = network_inputs(last, final["targets_found"][cut], final["episode_length"][cut])
                         with torch.no_grad(), autocast():
                             tail = value_norm.denormalize(model.value_of(last_inputs))
-                        rewards[t, ids[cut]] += cfg.gamma * tail
+                        rewards[t, ids[cut].to(device)] += cfg.gamma * tail
                         timers["rollout_forward"] += time.perf_counter() - tick
                     team_returns = final["episode_return"].sum(dim=1).tolist()
                     success = terminated[ids].tolist()
@@ -634,7 +653,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             model.train()
             n_samples = T * B
             flat = {key: value.reshape(n_samples, *value.shape[2:]) for key, value in storage.items()}
-            flat_actions, flat_logprobs = actions.reshape(n_samples, U), logprobs.reshape(n_samples, U)
+            flat_actions = actions.reshape(n_samples, U).to(device)
+            flat_logprobs = logprobs.reshape(n_samples, U).to(device)
             flat_advantages = advantages.reshape(n_samples, U)
             flat_targets = value_norm.normalize(returns).reshape(n_samples, U)
             flat_old_values = value_norm.normalize(values).reshape(n_samples, U)
@@ -643,6 +663,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             for epoch in range(cfg.epochs):
                 order = torch.randperm(n_samples, generator=sampler)
                 for batch in order.tensor_split(cfg.minibatches):
+                    batch = batch.to(device)
                     inputs = {key: value[batch] for key, value in flat.items()}
                     with autocast():
                         logits, new_values = model.logits_of(inputs), model.value_of(inputs)

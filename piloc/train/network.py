@@ -96,6 +96,7 @@ from torch import nn
 
 from piloc.train import features as feat
 from piloc.train.config import NetworkConfig, PaperModelConfig
+from piloc.train.device import module_device, moved
 
 N_ACTIONS = 4
 
@@ -484,13 +485,16 @@ class ActorCritic(nn.Module):
         return self.critic(inputs)
 
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
-        """Actor logits float32 [E, U, 4] for ``grid`` [E, U, 3, N, N], ``pheromone`` [E, U, l, l]."""
-        return self.logits_of(self.prepare(grid, pheromone))
+        """Actor logits float32 [E, U, 4] for ``grid`` [E, U, 3, N, N], ``pheromone`` [E, U, l, l].
+
+        The inputs are prepared on the observation's device and computed on the model's.
+        """
+        return self.logits_of(moved(self.prepare(grid, pheromone), module_device(self)))
 
     def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None,
               scalars: torch.Tensor | None = None) -> torch.Tensor:
         """Critic values float32 [E, U] (normalised units) for an observation."""
-        return self.value_of(self.prepare(grid, pheromone, state, scalars))
+        return self.value_of(moved(self.prepare(grid, pheromone, state, scalars), module_device(self)))
 
 
 def flops_per_sample(model: ActorCritic, observation: dict[str, torch.Tensor]) -> dict[str, float]:

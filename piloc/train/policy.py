@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from piloc.train.checkpoints import DamagedFileError, load_verified, save_verified
+from piloc.train.device import torch_device
 from piloc.train.models import model_from_info
 
 
@@ -26,14 +27,20 @@ def policy_file(model: nn.Module, network_info: dict, actor_only: bool = False) 
     act and evaluate, which is what shipped policies are for; the critic of
     a model loaded from such a file is freshly initialised.
     """
-    weights = model.state_dict()
+    # On the CPU whatever device trained it, so the file loads on any machine
+    # (on the CPU, .cpu() returns the tensor itself: no copy).
+    weights = {name: value.cpu() for name, value in model.state_dict().items()}
     if actor_only:
         weights = {name: value for name, value in weights.items() if name.startswith("actor.")}
     return {"network": network_info, "model": weights, "parts": ["actor"] if actor_only else ["actor", "critic"]}
 
 
-def load_model(path, map_location: str = "cpu") -> nn.Module:
-    """The actor-critic (:mod:`piloc.train.models`) saved in a ``policy.pt`` or ``checkpoint.pt`` file, in eval mode."""
+def load_model(path, map_location: str = "cpu", device: str = "cpu") -> nn.Module:
+    """The actor-critic (:mod:`piloc.train.models`) saved in a ``policy.pt`` or ``checkpoint.pt`` file, in eval mode.
+
+    ``device`` ("cpu" or "cuda", :mod:`piloc.train.device`) is where the model computes.
+    """
+    target = torch_device(device, "eval.device")
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no policy file at {path}; a run folder holds policy.pt and checkpoint.pt")
@@ -50,7 +57,7 @@ def load_model(path, map_location: str = "cpu") -> nn.Module:
         model.load_state_dict(saved["model"])
     # Which trainer made it: a QMIX network's outputs are Q-values, so it acts greedily.
     model.trained_by = saved["network"].get("algo", "mappo")
-    return model.eval()
+    return model.to(target).eval()
 
 
 def export_policy(source, destination) -> Path:
@@ -69,7 +76,8 @@ class TrainedPolicy:
     Args:
         model: a trained actor-critic (:mod:`piloc.train.models`); its logits are
             already masked when the model was trained with ``action_mask``.
-        seed: seeds the sampling of non-deterministic actions.
+        seed: seeds the sampling of non-deterministic actions (drawn on the CPU
+            wherever the model computes, so a seed gives one stream on every device).
     """
 
     def __init__(self, model: nn.Module, seed: int = 0):
@@ -85,14 +93,16 @@ class TrainedPolicy:
         actor's Categorical distribution. A QMIX network always acts greedily
         (its outputs are Q-values).
         """
+        grid = observation["grid"]
         with torch.no_grad():
-            logits = self.model.logits(observation["grid"], observation.get("pheromone"))
+            logits = self.model.logits(grid, observation.get("pheromone")).cpu()
         if deterministic or self.greedy_only:
-            return logits.argmax(dim=-1)
+            return logits.argmax(dim=-1).to(grid.device)
         probabilities = torch.softmax(logits, dim=-1).reshape(-1, logits.shape[-1])
-        return torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])
+        actions = torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])
+        return actions.to(grid.device)
 
 
-def load_policy(path, seed: int = 0) -> TrainedPolicy:
-    """The evaluator's entry point: a :class:`TrainedPolicy` from a policy or checkpoint file."""
-    return TrainedPolicy(load_model(path), seed)
+def load_policy(path, seed: int = 0, device: str = "cpu") -> TrainedPolicy:
+    """The evaluator's entry point: a :class:`TrainedPolicy` from a policy or checkpoint file, computing on ``device``."""
+    return TrainedPolicy(load_model(path, device=device), seed)

@@ -63,10 +63,13 @@ class ModelPolicy:
         pass
 
     def act(self, observation, env) -> torch.Tensor:
+        grid = observation["grid"]
         with torch.no_grad(), self.autocast():
-            logits = self.model.logits(observation["grid"], observation.get("pheromone"))
-        probabilities = torch.softmax(logits.float(), dim=-1).reshape(-1, logits.shape[-1])
-        return torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])
+            logits = self.model.logits(grid, observation.get("pheromone"))
+        # Drawn on the CPU (the generator's device), handed back where the simulator runs.
+        probabilities = torch.softmax(logits.float().cpu(), dim=-1).reshape(-1, logits.shape[-1])
+        actions = torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])
+        return actions.to(grid.device)
 
 
 class Validator:

@@ -176,7 +176,6 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
     return actor_views, state_views, local_channels
 
 
-_EMPTY = torch.zeros(1, dtype=torch.float32)
 
 
 def actor_views(grid: torch.Tensor, cells: torch.Tensor, pheromone, radius: int, window: int,
@@ -194,9 +193,11 @@ def actor_views(grid: torch.Tensor, cells: torch.Tensor, pheromone, radius: int,
     side = 2 * radius + 1
     l = 0 if pheromone is None else pheromone.shape[-1]
     kernel, _, channels = view_kernels(n, radius, window, block, 1, l, pheromone_scale)
-    local = torch.empty((k, side, side, channels), dtype=torch.float32)
-    coarse = torch.empty((k, window, window, 3), dtype=torch.float32)
-    scent = _EMPTY if pheromone is None else pheromone.contiguous().view(-1)
+    # The outputs live where the inputs do: on Taichi's CUDA backend the kernels read
+    # and write torch's CUDA tensors in place.
+    local = torch.empty((k, side, side, channels), dtype=torch.float32, device=grid.device)
+    coarse = torch.empty((k, window, window, 3), dtype=torch.float32, device=grid.device)
+    scent = torch.zeros(1, device=grid.device) if pheromone is None else pheromone.contiguous().view(-1)
     kernel(grid.contiguous().view(-1), cells.contiguous(), scent, local.view(-1), coarse.view(-1))
     return local, coarse
 
@@ -214,7 +215,7 @@ def state_views(state: torch.Tensor, grid: torch.Tensor, cells: torch.Tensor, ra
     e, u, _, n, _ = grid.shape
     side = 2 * radius + 1
     _, kernel, _ = view_kernels(n, radius, window, block, u, 0, 1.0)
-    local = torch.empty((e * u, side, side, 6), dtype=torch.float32)
-    coarse = torch.empty((e * u, window, window, 5), dtype=torch.float32)
+    local = torch.empty((e * u, side, side, 6), dtype=torch.float32, device=grid.device)
+    coarse = torch.empty((e * u, window, window, 5), dtype=torch.float32, device=grid.device)
     kernel(state.contiguous().view(-1), grid.contiguous().view(-1), cells.contiguous(), local.view(-1), coarse.view(-1))
     return local, coarse
