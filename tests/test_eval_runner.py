@@ -4,6 +4,7 @@ import argparse
 import json
 import sys
 import types
+from pathlib import Path
 
 import pytest
 import torch
@@ -15,6 +16,7 @@ from piloc.eval.policies import POLICIES, CheckpointPolicy, Policy
 from piloc.eval.runner import read_episodes_csv
 
 TINY = {"scenarios": 8, "max_steps": 30}
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def tiny(**values):
@@ -127,10 +129,35 @@ def test_frontier_finds_more_targets_than_random(results):
     assert results[("frontier", "none")]["ANTO"].value > results[("random", "none")]["ANTO"].value
 
 
+SHIPPED = str(ROOT / "piloc" / "policies" / "piloc.pt")
+
+
 def test_results_do_not_depend_on_the_batch_size(config, results):
     for policy in ("random", "frontier"):
         batched = evaluate(config, make_policy(policy), tiny(batch_size=3))
         assert batched.episodes == results[(policy, "none")].episodes
+
+
+def test_a_sampled_checkpoint_plays_the_same_episodes_in_any_batch(config):
+    """Its draws hash each environment's seed and step, not the batch's position in one generator."""
+    whole = evaluate(config, make_policy("checkpoint", SHIPPED), tiny())
+    batched = evaluate(config, make_policy("checkpoint", SHIPPED), tiny(batch_size=3))
+    assert batched.episodes == whole.episodes
+    other_seed = evaluate(config, make_policy("checkpoint", SHIPPED, seed=1), tiny(seed=0))
+    assert other_seed.episodes["steps"] != whole.episodes["steps"], "the policy seed picks the sampling stream"
+
+
+def test_inverse_cdf_sampling_follows_the_distribution_and_skips_masked_moves():
+    from piloc.train.policy import inverse_cdf_sample
+
+    probabilities = torch.tensor([[0.5, 0.0, 0.25, 0.25], [0.0, 0.0, 0.0, 1.0]])
+    n = 4000
+    draws = ((torch.arange(n, dtype=torch.float64) + 0.5) / n)[:, None].expand(n, 2)
+    picked = inverse_cdf_sample(probabilities.expand(n, 2, 4), draws)
+    counts = torch.stack([torch.bincount(picked[:, row], minlength=4) for row in range(2)]).double() / n
+    assert torch.allclose(counts, probabilities.double(), atol=1 / n)
+    edge = inverse_cdf_sample(probabilities, torch.full((2,), 1 - 2.0**-32, dtype=torch.float64))
+    assert edge.tolist() == [3, 3], "a draw next to 1 still lands on a move of positive probability"
 
 
 def test_json_and_csv_hold_the_same_episodes_and_metrics(results, tmp_path):
@@ -238,6 +265,11 @@ def test_render_writes_the_same_episode_the_evaluation_played(config, results, t
     assert summary["steps"] == episodes["steps"][5] and summary["map_id"] == episodes["map_id"][5]
     assert summary["targets_found"] == episodes["targets_found"][5]
     assert len(frames) == summary["steps"] + 1
+    sampled = evaluate(config, make_policy("checkpoint", SHIPPED), tiny()).episodes
+    for scenario in (2, 5):  # a sampled checkpoint policy too: the render is the counted episode
+        _, summary = record_scenario(config, make_policy("checkpoint", SHIPPED), tiny(), scenario=scenario, scale=2)
+        assert (summary["steps"], summary["targets_found"]) == (sampled["steps"][scenario],
+                                                                 sampled["targets_found"][scenario])
 
     args = parser().parse_args(["render", "--policy", "random", "--max-steps", "5", "--scale", "2",
                                 "--out", str(tmp_path / "episode.gif")])

@@ -21,6 +21,7 @@ deterministic: bool) -> int64 tensor [B, U]`` (the trainer's contract).
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -30,6 +31,8 @@ from piloc.sim import hashing
 
 #: Purpose key of the random policy's draws (see piloc.sim.hashing; 1..5 are the world's).
 PURPOSE_RANDOM_POLICY = hashing.PURPOSE_RANDOM_POLICY
+#: Purpose key of the draws a checkpoint policy samples its actions at.
+PURPOSE_POLICY_SAMPLE = hashing.PURPOSE_POLICY_SAMPLE
 
 
 @runtime_checkable
@@ -100,20 +103,30 @@ class FrontierBaseline:
 class CheckpointPolicy:
     """A trained policy loaded with ``piloc.train.policy.load_policy(path)``.
 
+    Sampled actions come from the counter hash of (environment seed, step,
+    agent, ``seed``), as the random policy's do, when the loaded policy takes
+    ``draws`` (piloc's does): an episode is then the same whatever batch it is
+    played in, so ``piloc render`` shows exactly the episode the evaluator
+    counted. A loaded policy without ``draws`` samples from its own generator.
+
     Args:
         path: the checkpoint file.
         deterministic: greedy actions (True) or sampled ones.
         name: table label; default the file's stem.
         device: where the network computes, "cpu" or "cuda" (``eval.device``).
+        seed: the sampling stream (the evaluator passes ``eval.seed``).
     """
 
-    def __init__(self, path: str, deterministic: bool = False, name: str | None = None, device: str = "cpu"):
+    def __init__(self, path: str, deterministic: bool = False, name: str | None = None, device: str = "cpu",
+                 seed: int = 0):
         self.path = str(path)
         if not Path(self.path).is_file():
             raise FileNotFoundError(f"checkpoint {self.path} does not exist; train one with the trainer or give --checkpoint PATH")
         self.deterministic = bool(deterministic)
         self.name = name or Path(self.path).stem
         self.loaded = load_checkpoint(self.path, device)
+        self.seed = int(seed) & 0xFFFF
+        self._takes_draws = "draws" in inspect.signature(self.loaded.act).parameters
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):
@@ -121,7 +134,20 @@ class CheckpointPolicy:
 
     def act(self, observation, env) -> torch.Tensor:
         with torch.no_grad():
-            return self.loaded.act(observation, deterministic=self.deterministic)
+            if self.deterministic or not self._takes_draws:
+                return self.loaded.act(observation, deterministic=self.deterministic)
+            draws = episode_uniforms(env, hashing.stream(PURPOSE_POLICY_SAMPLE, self.seed))
+            return self.loaded.act(observation, deterministic=False, draws=draws)
+
+
+def episode_uniforms(env, key: int) -> torch.Tensor:
+    """float64 [B, U] uniforms in [0, 1) from the counter hash of (env seed, step, agent, ``key``)."""
+    from piloc.sim import kernels as K
+
+    info = env.sim.env_info.to(torch.int64)
+    agents = torch.arange(env.n_agents, dtype=torch.int64, device=info.device)
+    return hashing.uniform_tensor((info[:, K.ENV_SEED] & hashing.MASK32)[:, None], info[:, K.ENV_T][:, None],
+                                  agents[None, :], key)
 
 
 def load_checkpoint(path: str, device: str = "cpu"):
@@ -153,7 +179,7 @@ def _omniscient(checkpoint, seed, deterministic, device):
 def _checkpoint(checkpoint, seed, deterministic, device):
     if not checkpoint:
         raise ValueError("policy 'checkpoint' needs a checkpoint path (--checkpoint PATH)")
-    return CheckpointPolicy(checkpoint, deterministic=deterministic, device=device)
+    return CheckpointPolicy(checkpoint, deterministic=deterministic, device=device, seed=seed)
 
 
 #: Policy factories by command-line name: ``factory(checkpoint, seed, deterministic, device) -> Policy``.

@@ -82,8 +82,8 @@ def write_front_page(out_dir="docs/assets", scenarios: int = 250, workers: int =
 
     config = load_config("piloc")
     settings = eval_config(config, fallback="hybrid", seed=0)
-    frames, summary = record_scenario(config, CheckpointPolicy(str(policy_path), name="PILOC + hybrid"), settings,
-                                      EPISODE_SCENARIO, scale)
+    policy = CheckpointPolicy(str(policy_path), name="PILOC + hybrid", seed=settings.seed)
+    frames, summary = record_scenario(config, policy, settings, EPISODE_SCENARIO, scale)
     episode = save_gif(frames, out / "episode.gif", fps=8.0)
     torch.set_num_threads(1)
 

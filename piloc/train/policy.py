@@ -86,21 +86,41 @@ class TrainedPolicy:
         #: QMIX's outputs are action values, not logits: it always takes the best move.
         self.greedy_only = getattr(model, "trained_by", "mappo") == "qmix"
 
-    def act(self, observation: dict[str, torch.Tensor], deterministic: bool = True) -> torch.Tensor:
+    def act(self, observation: dict[str, torch.Tensor], deterministic: bool = True,
+            draws: torch.Tensor | None = None) -> torch.Tensor:
         """int64 [B, U] actions for an env observation (``grid`` [B, U, 3, N, N], ``pheromone``).
 
         ``deterministic``: the most probable action; otherwise a sample of the
-        actor's Categorical distribution. A QMIX network always acts greedily
-        (its outputs are Q-values).
+        actor's Categorical distribution, drawn from the policy's generator or,
+        given ``draws`` (float64 [B, U] uniforms in [0, 1)), by inverting each
+        agent's cumulative distribution at its draw. The evaluator passes draws
+        hashed from each environment's seed and step, so an episode's actions
+        do not depend on the batch it is played in. A QMIX network always acts
+        greedily (its outputs are Q-values).
         """
         grid = observation["grid"]
         with torch.no_grad():
             logits = self.model.logits(grid, observation.get("pheromone")).cpu()
         if deterministic or self.greedy_only:
             return logits.argmax(dim=-1).to(grid.device)
+        if draws is not None:
+            return inverse_cdf_sample(torch.softmax(logits, dim=-1), draws.cpu()).to(grid.device)
         probabilities = torch.softmax(logits, dim=-1).reshape(-1, logits.shape[-1])
         actions = torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])
         return actions.to(grid.device)
+
+
+def inverse_cdf_sample(probabilities: torch.Tensor, draws: torch.Tensor) -> torch.Tensor:
+    """int64 [...] samples of the categorical ``probabilities`` [..., A] at uniforms ``draws`` [...] in [0, 1).
+
+    The draw is scaled by each row's total mass (in float64, so it stays below
+    it), and the sample is the first action whose cumulative probability
+    exceeds it: an action of probability 0 (a masked move) adds nothing to
+    the cumulative sum, so it is never picked.
+    """
+    cdf = probabilities.double().cumsum(dim=-1)
+    point = draws.double() * cdf[..., -1]
+    return torch.searchsorted(cdf, point.unsqueeze(-1), right=True).squeeze(-1)
 
 
 def load_policy(path, seed: int = 0, device: str = "cpu") -> TrainedPolicy:
