@@ -27,12 +27,20 @@ def cuda_usable() -> bool:
 
 HAS_CUDA = cuda_usable()
 TESTS = Path(__file__).resolve().parent
-needs_gpu = pytest.mark.skipif(not HAS_CUDA, reason="no NVIDIA GPU that torch and Taichi can use on this machine")
+#: scripts/gpu-check.sh sets it, so that a GPU test fails there instead of skipping quietly.
+REQUIRE_GPU = os.environ.get("PILOC_REQUIRE_GPU") == "1"
+needs_gpu = pytest.mark.skipif(not HAS_CUDA and not REQUIRE_GPU,
+                               reason="no NVIDIA GPU that torch and Taichi can use on this machine")
 
 
-def run(*args, timeout=900):
+def run(*args, timeout=900, env=None):
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout,
-                          env={"TI_SKIP_VERSION_CHECK": "ON", **os.environ})
+                          env={"TI_SKIP_VERSION_CHECK": "ON", **os.environ, **(env or {})})
+
+
+def run_cli(argv: list[str], env=None):
+    """``piloc ARGV`` in a fresh process (Taichi starts on one backend per process)."""
+    return run("-c", f"import sys; from piloc.cli import main; sys.exit(main({argv!r}))", env=env)
 
 
 @needs_gpu
@@ -53,29 +61,41 @@ def test_cuda_without_a_gpu_is_a_clear_error():
 
 
 @needs_gpu
-def test_training_on_the_gpu_writes_a_policy_that_loads_on_the_cpu(tmp_path):
-    """Simulator and network on CUDA: a few updates, finite metrics, a policy file that acts on the CPU."""
-    code = f"""
-import math, sys, torch
+@pytest.mark.parametrize("backend", ["cuda", "cpu"])
+def test_training_on_the_gpu_writes_files_that_load_and_resume_on_the_cpu(tmp_path, backend):
+    """The network on CUDA, the simulator on ``backend``: updates with validation, then the CPU takes over."""
+    run_dir = str(tmp_path / "run")
+    prelude = f"""
+import dataclasses, math, sys, torch
 sys.path.insert(0, {str(TESTS)!r})
 from small_world import WORLD, tiny_env
 from piloc.train.config import TrainConfig
 from piloc.train.mappo import train
-from piloc.train.policy import load_policy
-import dataclasses
-world = dataclasses.replace(WORLD, backend="cuda")
 cfg = TrainConfig(total_env_steps=4 * 8 * 3, num_envs=4, rollout_length=8, minibatches=2, checkpoint_every=1,
-                  progress=False, validate_every=0, device="cuda")
-row = train(cfg, world, {str(tmp_path / "run")!r}, env_factory=tiny_env)
-assert row["update"] == 3 and all(math.isfinite(row[k]) for k in ("policy_loss", "value_loss", "entropy")), row
-saved = torch.load({str(tmp_path / "run" / "policy.pt")!r}, weights_only=False)
-assert all(value.device.type == "cpu" for value in saved["model"].values())
-row = train(dataclasses.replace(cfg, total_env_steps=4 * 8 * 4, device="cpu"), world, {str(tmp_path / "run")!r},
-            resume=True, env_factory=tiny_env)
+                  progress=False, validate_every=1, validation_scenarios=4, device="cuda")
+"""
+    on_gpu = prelude + f"""
+row = train(cfg, dataclasses.replace(WORLD, backend={backend!r}), {run_dir!r}, env_factory=tiny_env)
+assert row["update"] == 3, row
+assert all(math.isfinite(row[k]) for k in ("policy_loss", "value_loss", "entropy", "val_success_rate")), row
+print("ok")
+"""
+    result = run("-c", on_gpu)
+    assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr
+    # A process that sees no GPU: plain torch.load of every file, a policy acting, the run resumed.
+    on_cpu = prelude + f"""
+assert not torch.cuda.is_available()
+for name in ("policy.pt", "policy-best.pt", "checkpoint.pt"):
+    torch.load({run_dir!r} + "/" + name, weights_only=False)
+from piloc.train.policy import load_policy
+observation = tiny_env(WORLD, 3).reset(seed=0)
+assert load_policy({run_dir!r} + "/policy.pt").act(observation, deterministic=False).shape == (3, 2)
+row = train(dataclasses.replace(cfg, total_env_steps=4 * 8 * 4, device="cpu"), WORLD, {run_dir!r}, resume=True,
+            env_factory=tiny_env)
 assert row["update"] == 4, row
 print("ok")
 """
-    result = run("-c", code)
+    result = run("-c", on_cpu, env={"CUDA_VISIBLE_DEVICES": ""})
     assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr
 
 
@@ -85,11 +105,12 @@ def test_the_evaluator_on_the_gpu_agrees_with_the_cpu(tmp_path):
     shipped = str(TESTS.parent / "piloc" / "policies" / "piloc.pt")
     common = ["eval", "--policy", "checkpoint", "--checkpoint", shipped, "--scenarios", "32",
               "eval.deterministic=true"]
-    code = "import sys; from piloc.cli import main; sys.exit(main({args}))"
+    on_gpu = ["world.backend=cuda", "eval.device=cuda"]
     outcomes = {}
-    for label, extra in (("cpu", []), ("cuda", ["world.backend=cuda", "eval.device=cuda"])):
+    for label, extra in (("cpu", []), ("cuda", on_gpu)):
         out = tmp_path / label
-        result = run("-c", code.format(args=[*common, "--out", str(out), *extra]))
+        # Exact float32 on the GPU too (no TF32 in cuDNN's convolutions).
+        result = run_cli([*common, "--out", str(out), *extra], env={"NVIDIA_TF32_OVERRIDE": "0"})
         assert result.returncode == 0, result.stdout + result.stderr
         episodes = (out / "episodes.csv").read_text().splitlines()[1:]
         outcomes[label] = [line.split(",")[4] for line in episodes]  # the success column
@@ -97,6 +118,12 @@ def test_the_evaluator_on_the_gpu_agrees_with_the_cpu(tmp_path):
     # in an episode or two; the simulator itself matches the reference bit for bit.
     differing = sum(a != b for a, b in zip(outcomes["cpu"], outcomes["cuda"]))
     assert differing <= 2, outcomes
+    # Sampled actions, the hybrid fallback and the omniscient reference run on the GPU too.
+    for extra in (["--policy", "checkpoint", "--checkpoint", shipped],
+                  ["--policy", "checkpoint", "--checkpoint", shipped, "--fallback", "hybrid"],
+                  ["--policy", "omniscient"], ["--policy", "frontier"]):
+        result = run_cli(["eval", *extra, "--scenarios", "8", "--out", str(tmp_path / "other"), *on_gpu])
+        assert result.returncode == 0, extra + [result.stdout + result.stderr]
 
 
 @pytest.mark.skipif(HAS_CUDA, reason="this machine has a GPU; the errors are for machines without one")
@@ -140,3 +167,29 @@ def test_world_backend_is_checked():
 
     with pytest.raises(ConfigError, match="world.backend='gpu' is not known; allowed: cpu, cuda, vulkan"):
         WorldConfig(backend="gpu").validate()
+
+
+def test_vulkan_is_for_the_simulator_only():
+    from piloc.config import load_config
+    from piloc.eval.runner import evaluate
+    from piloc.train.loop import start_env
+    from piloc.train.mappo import Curriculum
+
+    with pytest.raises(ValueError, match="world.backend=vulkan: the trainer runs on world.backend=cpu or cuda"):
+        start_env(TrainConfig(), WorldConfig(backend="vulkan"), None, Curriculum())
+    with pytest.raises(ValueError, match="world.backend=vulkan: the evaluator runs on world.backend=cpu or cuda"):
+        evaluate(load_config("piloc", ["world.backend=vulkan"]), policy=None)
+
+
+def test_checkpoint_contents_go_to_the_cpu_without_copying_cpu_tensors():
+    from collections import namedtuple
+
+    from piloc.train.device import on_cpu
+
+    Pair = namedtuple("Pair", "a b")
+    weights = torch.ones(3)
+    state = {"model": {"w": weights}, "rng": (1, [2, torch.zeros(2)]), "pair": Pair(weights, "x"), "n": 4}
+    moved = on_cpu(state)
+    assert moved["model"]["w"] is weights, "a CPU tensor is kept, not copied"
+    assert isinstance(moved["rng"], tuple) and torch.equal(moved["rng"][1][1], torch.zeros(2))
+    assert isinstance(moved["pair"], Pair) and moved["pair"].a is weights and moved["n"] == 4

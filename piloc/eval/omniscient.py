@@ -78,16 +78,18 @@ class OmniscientReference:
     def reset(self, env, mask: torch.Tensor) -> None:
         pass
 
-    def _buffer(self, name: str, shape: tuple) -> torch.Tensor:
-        if self._scratch.get(name) is None or tuple(self._scratch[name].shape) != shape:
-            self._scratch[name] = torch.empty(shape, dtype=torch.int32)
+    def _buffer(self, name: str, shape: tuple, device) -> torch.Tensor:
+        """Scratch space where the simulator's tensors are (on CUDA the kernel writes it in place)."""
+        held = self._scratch.get(name)
+        if held is None or tuple(held.shape) != shape or held.device.type != torch.device(device).type:
+            self._scratch[name] = torch.empty(shape, dtype=torch.int32, device=device)
         return self._scratch[name]
 
     def distances(self, sim) -> torch.Tensor:
         """int32 [B, G, N, N]: every cell's distance to each target (``UNREACHED`` for found targets)."""
         B, G, N = sim.batch_size, sim.config.n_targets, sim.config.map_size
-        distance = self._buffer("distance", (B, G, N, N))
-        queue = self._buffer("queue", (B, G, N * N))
+        distance = self._buffer("distance", (B, G, N, N), sim.device)
+        queue = self._buffer("queue", (B, G, N * N), sim.device)
         map_ids = sim.env_info[:, K.ENV_MAP].contiguous()
         self._kernel(sim.pool, map_ids, sim.targets, distance, queue)
         return distance
@@ -104,8 +106,8 @@ class OmniscientReference:
         to_target = flat.gather(2, here[:, None, :].expand(B, G, U)).transpose(1, 2)       # [B, U, G]
         goal = self._assign(to_target)                                                    # [B, U]
         # The neighbour nearest the goal; off-grid neighbours are never nearer.
-        rows = cells[..., 0:1] + torch.tensor(MOVE_ROWS)                                  # [B, U, 4]
-        cols = cells[..., 1:2] + torch.tensor(MOVE_COLS)
+        rows = cells[..., 0:1] + torch.tensor(MOVE_ROWS, device=cells.device)             # [B, U, 4]
+        cols = cells[..., 1:2] + torch.tensor(MOVE_COLS, device=cells.device)
         inside = (rows >= 0) & (rows < N) & (cols >= 0) & (cols < N)
         neighbour = rows.clamp(0, N - 1) * N + cols.clamp(0, N - 1)
         goal_field = flat.gather(1, goal[..., None].expand(B, U, N * N))                  # [B, U, N*N]

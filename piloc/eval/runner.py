@@ -202,6 +202,9 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     started = time.perf_counter()
     eval_cfg = (eval_cfg or eval_config(config)).validate()
     config = evaluation_config(config, eval_cfg)
+    from piloc.sim.backend import require_torch_backend
+
+    require_torch_backend(str(config.world.get("backend", "cpu")), "the evaluator")
     batch = eval_cfg.batch
     map_set = load_maps(config, "eval")
     names = [str(name) for name in getattr(map_set, "names", None) or []]

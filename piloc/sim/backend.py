@@ -98,6 +98,18 @@ def require_cpu_backend(backend: str, who: str) -> None:
                          "(the simulator, MAPPO and the evaluator take world.backend=cuda); use world.backend=cpu")
 
 
+def require_torch_backend(backend: str, who: str) -> None:
+    """Refuse a backend whose tensors torch cannot hold on its device (Vulkan) where ``who`` computes with torch.
+
+    On ``vulkan`` the simulator's tensors stay in host memory and Taichi copies
+    them in and out at every launch; ``piloc bench sim`` measures that, but the
+    trainer and the evaluator are built for ``cpu`` and ``cuda`` only.
+    """
+    if backend not in ("cpu", "cuda"):
+        raise ValueError(f"world.backend={backend}: {who} runs on world.backend=cpu or cuda; "
+                         f"{backend} is for the simulator and piloc bench sim")
+
+
 def taichi_started() -> bool:
     """Whether :func:`start_taichi` has run in this process."""
     return _started is not None

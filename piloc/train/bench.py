@@ -66,6 +66,8 @@ def _synchronize(device: str) -> None:
 def matmul_gflops(size: int = 2048, repeats: int = 5, dtype: torch.dtype = torch.float32,
                   device: str = "cpu") -> float:
     """Best-of-``repeats`` ``size x size`` matmul rate in GFLOP/s in ``dtype`` on ``device`` (the CPU: on the current torch threads)."""
+    if device == "cuda":
+        size = max(size, 8192)  # a 2048^2 product is launch-bound on a GPU
     a = torch.randn(size, size).to(device=device, dtype=dtype)
     b = torch.randn(size, size).to(device=device, dtype=dtype)
     a @ b
@@ -195,6 +197,9 @@ def run_algorithm_benchmark(train_cfg: TrainConfig, world_cfg: WorldConfig, algo
                             warmup: int = 1) -> dict:
     """Speed of one trainer (``algo``) over ``updates`` timed updates, for :func:`algorithms_table`.
 
+    The off-policy trainers run on the CPU whatever ``train.device`` says; with a
+    GPU simulator (``world.backend``) their row says it was skipped.
+
     Off-policy runs start learning after the warmup updates (``learning_starts`` is
     set to the rows they store), so every timed update includes its gradient steps.
     """
@@ -203,12 +208,15 @@ def run_algorithm_benchmark(train_cfg: TrainConfig, world_cfg: WorldConfig, algo
 
     cfg = dataclasses.replace(train_cfg, algo=algo, progress=False, checkpoint_every=10**9, validate_every=0)
     cfg.total_env_steps = (warmup + updates) * cfg.steps_per_update
+    world = world_cfg or WorldConfig()
+    if algo != "mappo" and world.backend != "cpu":
+        return {"algo": algo, "skipped": f"needs world.backend=cpu (this run: {world.backend})"}
     if algo != "mappo":
+        cfg.device = "cpu"  # the off-policy trainers keep to the CPU (TrainConfig.validate)
         cfg.precision = "float32" if cfg.precision == "bfloat16" else cfg.precision
         rows = warmup * cfg.rollout_length
         cfg.offpolicy = dataclasses.replace(cfg.offpolicy, learning_starts=max(2, rows),
                                             replay_capacity=max(cfg.offpolicy.replay_capacity, rows + 1))
-    world = world_cfg or WorldConfig()
     marks = {}
 
     def mark(update, row):
@@ -244,6 +252,9 @@ def algorithms_table(rows: list[dict], train_cfg: TrainConfig) -> str:
              "replay per agent-step | replay buffer (train.offpolicy) | replay holding 1 M agent-steps |",
              "|---|---|---|---|---|---|---|"]
     for row in rows:
+        if "skipped" in row:
+            lines.append(f"| {row['algo']} | skipped: {row['skipped']} | | | | | |")
+            continue
         per_step = row["replay_bytes_per_agent_step"]
         lines.append(f"| {row['algo']} | {row['agent_steps_per_s']:,.0f} | {100 * row['share_update']:.0f}% | "
                      f"{row['samples_per_s']:,.0f} | {'—' if per_step != per_step else f'{per_step / 1e3:.1f} kB'} | "
@@ -332,7 +343,7 @@ def main(argv=None) -> int:
         rows = []
         for algo in algos:  # the median run of each trainer by end-to-end speed
             measured = sorted((run_algorithm_benchmark(train_cfg, world_cfg, algo, args.updates, args.warmup)
-                               for _ in range(args.repeats)), key=lambda row: row["agent_steps_per_s"])
+                               for _ in range(args.repeats)), key=lambda row: row.get("agent_steps_per_s", 0))
             rows.append(measured[len(measured) // 2])
         print()
         print(algorithms_table(rows, train_cfg))

@@ -39,11 +39,42 @@ def torch_device(name: str, key: str) -> torch.device:
     return torch.device(name)
 
 
+def exact_float32(device: torch.device, precision: str):
+    """Make ``precision="float32"`` mean float32 on a GPU; returns a function that restores torch's settings.
+
+    cuDNN's convolutions use TF32 (a 10-bit mantissa) by default, so a
+    "float32" run on a GPU would round far more coarsely than on the CPU.
+    A no-op on the CPU and under bfloat16.
+    """
+    if device.type != "cuda" or precision != "float32":
+        return lambda: None
+    before = torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cudnn.allow_tf32 = torch.backends.cuda.matmul.allow_tf32 = False
+
+    def restore() -> None:
+        torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32 = before
+
+    return restore
+
+
 def module_device(module: torch.nn.Module) -> torch.device:
     """The device of a module's first parameter (the CPU for a module without any)."""
     for parameter in module.parameters():
         return parameter.device
     return torch.device("cpu")
+
+
+def on_cpu(value):
+    """``value`` (nested dicts, lists, tuples) with every tensor on the CPU; CPU tensors are kept, not copied."""
+    if isinstance(value, torch.Tensor):
+        return value.cpu()
+    if isinstance(value, dict):
+        return {key: on_cpu(item) for key, item in value.items()}
+    if isinstance(value, tuple) and hasattr(value, "_fields"):  # a named tuple
+        return type(value)(*(on_cpu(item) for item in value))
+    if isinstance(value, (list, tuple)):
+        return type(value)(on_cpu(item) for item in value)
+    return value
 
 
 def moved(tensors: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:

@@ -51,10 +51,11 @@ def start_env(cfg: TrainConfig, world: WorldConfig, env_factory, curriculum):
     Raises:
         ValueError: when the factory made another number of environments.
     """
-    if cfg.algo != "mappo":
-        from piloc.sim.backend import require_cpu_backend
+    from piloc.sim.backend import require_cpu_backend, require_torch_backend
 
+    if cfg.algo != "mappo":
         require_cpu_backend(world.backend, f"train.algo={cfg.algo}")
+    require_torch_backend(world.backend, "the trainer")
     env = env_factory(copy.deepcopy(world), cfg.num_envs)
     if env.batch_size != cfg.num_envs:
         raise ValueError(f"env_factory made {env.batch_size} environments, train.num_envs={cfg.num_envs}")

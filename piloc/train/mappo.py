@@ -60,7 +60,7 @@ from piloc.train.checkpoints import (
     save_verified,
 )
 from piloc.train.config import TrainConfig
-from piloc.train.device import moved, torch_device
+from piloc.train.device import exact_float32, moved, on_cpu, torch_device
 from piloc.train.egocentric import critic_scalars
 from piloc.train.loop import (
     last_good_checkpoint,
@@ -367,7 +367,8 @@ def resolve_precision(precision: str, device: str = "cpu") -> str:
     if precision != "auto":
         return precision
     if device == "cuda":
-        return "bfloat16" if torch.cuda.is_bf16_supported() else "float32"
+        # Native bfloat16 only: emulated on older GPUs it is slower than float32.
+        return "bfloat16" if torch.cuda.is_bf16_supported(including_emulation=False) else "float32"
     return "bfloat16" if cpu_has_amx() else "float32"
 
 
@@ -519,6 +520,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         # Resume exactly: keep the arithmetic the run started with, wherever it resumes.
         precision = checkpoint["network"].get("precision", precision)
     autocast = autocast_for(precision, device.type)
+    # GPU work is queued: the timers wait for it, so each share counts its own part.
+    synchronize = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     optimizer = torch.optim.Adam([
         {"params": model.actor.parameters(), "lr": cfg.lr},
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
@@ -583,6 +586,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     timers = {"simulator": 0.0, "rollout_forward": 0.0, "update": 0.0}
     validation_seconds = 0.0
     wall_start, row = time.perf_counter(), {}
+    restore_tf32 = exact_float32(device, precision)
 
     try:
         while update < total_updates:
@@ -600,9 +604,11 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 for key, value in inputs.items():
                     storage[key][t].copy_(value)
                 with torch.no_grad(), autocast():
-                    step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
+                    # The value first: sampling copies the logits to the CPU, which waits for both.
                     values[t] = value_norm.denormalize(model.value_of(inputs))
+                    step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
                 actions[t], logprobs[t] = step_actions, step_logprob
+                synchronize()
                 tock = time.perf_counter()
                 obs, reward, terminated, truncated, info = env.step(step_actions)
                 timers["simulator"] += time.perf_counter() - tock
@@ -621,6 +627,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                         with torch.no_grad(), autocast():
                             tail = value_norm.denormalize(model.value_of(last_inputs))
                         rewards[t, ids[cut].to(device)] += cfg.gamma * tail
+                        synchronize()
                         timers["rollout_forward"] += time.perf_counter() - tick
                     team_returns = final["episode_return"].sum(dim=1).tolist()
                     success = terminated[ids].tolist()
@@ -695,6 +702,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             bad = [name for name, p in model.named_parameters() if not bool(torch.isfinite(p).all())]
             if bad:
                 _check_finite(update, "after the optimiser step", {f"weights of {bad[0]}": math.nan}, last_good)
+            synchronize()
             timers["update"] += time.perf_counter() - tick
 
             # ============================================================ validation
@@ -757,12 +765,13 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 bar.write(f"update {update}: train.time_limit_minutes={cfg.time_limit_minutes} reached; stopping")
             finished = finished or out_of_time
             if update % cfg.checkpoint_every == 0 or update == total_updates or finished:
-                save_checkpoint({
+                # CPU tensors (the same tensors on the CPU), so the file loads on any machine.
+                save_checkpoint(on_cpu({
                     **progress_state(update, env_steps, curriculum, env, sampler, best_validation,
                                      wall_before + time.perf_counter() - wall_start, cfg, world),
                     "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                     "value_norm": value_norm.state_dict(), "network": network_info,
-                }, checkpoint_path)
+                }), checkpoint_path)
                 save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
                 last_good = last_good_checkpoint(checkpoint_path, update)
             if bar is not None:
@@ -772,6 +781,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             if finished:
                 break
     finally:
+        restore_tf32()
         if bar is not None:
             bar.close()
         log.close()
