@@ -1,6 +1,5 @@
 """The egocentric model: its view kernels, its action mask, and that it runs on any map size."""
 
-import numpy as np
 import pytest
 import torch
 
@@ -241,21 +240,42 @@ def test_the_egocentric_critic_refuses_state_plus_local():
         NetworkConfig(critic_input="state+local").validate()
 
 
+OTHER_MAP_SIZE = """
+import numpy as np
+from piloc.config import load_config
+from piloc.env.build import make_env
+from piloc.maps import generate_rooms
+from piloc.sim.config import WorldConfig
+from piloc.studies.common import POLICY_DIR
+from piloc.train.policy import load_policy
+
+size = {size}
+policy = load_policy(POLICY_DIR / "piloc.pt")
+assert policy.model.cfg.model == "egocentric"
+world = WorldConfig(map_size=size, max_steps=60)
+env = make_env(load_config("piloc"), 4, world=world, maps=generate_rooms(4, size=size, seed=size), autoreset=False)
+observation = env.reset(seed=5)
+found = np.zeros(4)
+for _ in range(world.max_steps):
+    actions = policy.act(observation, deterministic=False)
+    assert actions.shape == (4, 2)
+    observation, _, _, _, info = env.step(actions)
+    assert not bool(env.sim.quantities()["collided"].any()), "a masked policy never collides"
+    found = info["targets_found"].numpy()
+assert found.sum() > 0, "the policy finds targets on an unfamiliar map size"
+print("ok")
+"""
+
+
 @pytest.mark.parametrize("size", [40, 80])
 def test_the_shipped_policy_trained_on_60x60_maps_plays_other_map_sizes(size):
-    from piloc.studies.common import POLICY_DIR
-    from piloc.train.policy import load_policy
+    # In a child process: each map size compiles a set of simulator kernels, and a
+    # pytest worker that has compiled many world shapes once crashed inside Taichi's
+    # launch (piloc/sim/launch.py); the child keeps these shapes out of the worker.
+    import os
+    import subprocess
+    import sys
 
-    policy = load_policy(POLICY_DIR / "piloc.pt")
-    assert policy.model.cfg.model == "egocentric"
-    world = WorldConfig(map_size=size, max_steps=60)
-    env = make_env(load_config("piloc"), 4, world=world, maps=generate_rooms(4, size=size, seed=size), autoreset=False)
-    observation = env.reset(seed=5)
-    found = np.zeros(4)
-    for _ in range(world.max_steps):
-        actions = policy.act(observation, deterministic=False)
-        assert actions.shape == (4, 2)
-        observation, _, _, _, info = env.step(actions)
-        assert not bool(env.sim.quantities()["collided"].any())
-        found = info["targets_found"].numpy()
-    assert found.sum() > 0, "the policy finds targets on an unfamiliar map size"
+    result = subprocess.run([sys.executable, "-c", OTHER_MAP_SIZE.format(size=size)], capture_output=True,
+                            text=True, timeout=600, env={"TI_SKIP_VERSION_CHECK": "ON", **os.environ})
+    assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr
