@@ -29,6 +29,7 @@ from typing import Optional
 import numpy as np
 
 from piloc.sim import hashing
+from piloc.train.config import DEVICES
 from piloc.validation import ConfigError, allowed, check_fields
 
 #: Second key of the map permutation's generator, so it is a stream of its own.
@@ -75,7 +76,7 @@ class EvalConfig:
     deterministic: bool = False
     #: Torch device of checkpoint policies' networks: "cpu" or "cuda" (an NVIDIA GPU).
     #: The simulator runs where world.backend says (piloc.train.device).
-    device: str = field(default="cpu", metadata=allowed(choices=("cpu", "cuda")))
+    device: str = field(default="cpu", metadata=allowed(choices=DEVICES))
     #: Taichi CPU threads; None uses every core (set per worker by the experiment runner).
     threads: Optional[int] = field(default=None, metadata=allowed(1))
 

@@ -62,15 +62,21 @@ class RandomPolicy:
         pass
 
     def act(self, observation, env) -> torch.Tensor:
-        from piloc.sim import kernels as K
+        return (agent_step_hash(env, hashing.stream(PURPOSE_RANDOM_POLICY, self.seed)) % 4).to(torch.int32)
 
-        info = env.sim.env_info.to(torch.int64)
-        env_seed = info[:, K.ENV_SEED] & hashing.MASK32
-        step = info[:, K.ENV_T]
-        agents = torch.arange(env.n_agents, dtype=torch.int64, device=info.device)
-        draws = hashing.hash4_tensor(env_seed[:, None], step[:, None], agents[None, :],
-                                     hashing.stream(PURPOSE_RANDOM_POLICY, self.seed))
-        return (draws % 4).to(torch.int32)
+
+def agent_step_hash(env, key: int) -> torch.Tensor:
+    """int64 [B, U] in [0, 2**32): the counter hash of (env seed, step, agent, ``key``), one per agent.
+
+    The draws of the random policy and of sampled checkpoint policies: they
+    depend on an environment's own seed and step, never on its batch position.
+    """
+    from piloc.sim import kernels as K
+
+    info = env.sim.env_info.to(torch.int64)
+    agents = torch.arange(env.n_agents, dtype=torch.int64, device=info.device)
+    return hashing.hash4_tensor((info[:, K.ENV_SEED] & hashing.MASK32)[:, None], info[:, K.ENV_T][:, None],
+                                agents[None, :], key)
 
 
 class FrontierBaseline:
@@ -136,18 +142,9 @@ class CheckpointPolicy:
         with torch.no_grad():
             if self.deterministic or not self._takes_draws:
                 return self.loaded.act(observation, deterministic=self.deterministic)
-            draws = episode_uniforms(env, hashing.stream(PURPOSE_POLICY_SAMPLE, self.seed))
+            hashed = agent_step_hash(env, hashing.stream(PURPOSE_POLICY_SAMPLE, self.seed))
+            draws = hashed.to(torch.float64) / float(1 << 32)  # uniforms in [0, 1), float64 [B, U]
             return self.loaded.act(observation, deterministic=False, draws=draws)
-
-
-def episode_uniforms(env, key: int) -> torch.Tensor:
-    """float64 [B, U] uniforms in [0, 1) from the counter hash of (env seed, step, agent, ``key``)."""
-    from piloc.sim import kernels as K
-
-    info = env.sim.env_info.to(torch.int64)
-    agents = torch.arange(env.n_agents, dtype=torch.int64, device=info.device)
-    return hashing.uniform_tensor((info[:, K.ENV_SEED] & hashing.MASK32)[:, None], info[:, K.ENV_T][:, None],
-                                  agents[None, :], key)
 
 
 def load_checkpoint(path: str, device: str = "cpu"):
