@@ -72,6 +72,10 @@ class EgocentricModelConfig:
     features: int = field(default=256, metadata=allowed(1))
     #: Width of the hidden layer after the views are concatenated.
     hidden: int = field(default=256, metadata=allowed(1))
+    #: Give the actor the plan hint: the first move of a shortest path on its own
+    #: map to its nearest frontier, or to its stalest cell once none is left
+    #: (piloc.train.plan_hint), as four more inputs beside the views.
+    plan_hint: bool = False
 
     def validate(self) -> "EgocentricModelConfig":
         check_fields(self, "train.network.egocentric")

@@ -23,6 +23,11 @@ output layer. About 0.6 M parameters each for the actor and the critic. Inputs n
 depend on the map size, so a policy trained on 60x60 maps runs on 40x40 or
 80x80 maps (the coarse view then covers a smaller or larger share of the map).
 
+With ``plan_hint`` (``model=egocentric-hint``) the actor also reads the
+plan hint of :mod:`piloc.train.plan_hint`, a one-hot first move of a
+shortest path on the agent's own map to its nearest frontier (or stalest
+cell), concatenated with the two views' features.
+
 The critic (centralised training) reads the same two views cut from the
 **global state** around each agent: the union of all agents' maps, every
 agent's cell and the full pheromone field, plus the agent's own trail (so it
@@ -35,7 +40,8 @@ Shapes with ``E`` environment-samples, ``U`` agents, ``S = 2r + 1``, ``W``
 the coarse window: prepared inputs (:meth:`EgocentricActorCritic.prepare`)
 ``local`` float32 [E, U, S, S, C], ``coarse`` [E, U, W, W, 3], ``mask`` bool
 [E, U, 4], and for a state critic ``state_local`` [E, U, S, S, 6],
-``state_coarse`` [E, U, W, W, 5], ``scalars`` [E, 2]. Channels-last views of
+``state_coarse`` [E, U, W, W, 5], ``scalars`` [E, 2], and with ``plan_hint``
+``hint`` [E, U, 4]. Channels-last views of
 NCHW tensors are the memory format in which oneDNN's convolutions are fast.
 """
 
@@ -47,6 +53,7 @@ import torch
 from torch import nn
 
 from piloc.train import features as feat
+from piloc.train import plan_hint as planning
 from piloc.train import view_kernels as views
 from piloc.train.config import EgocentricModelConfig, NetworkConfig
 from piloc.train.device import module_device, moved
@@ -139,7 +146,8 @@ class EgocentricActorCritic(nn.Module):
         self.window, self.pheromone_scale = window, float(pheromone_scale)
         self.radius = ego.local_radius
         local_channels = 4 + (window is not None)
-        self.actor = EgoNet(local_channels, 3, 0, N_ACTIONS, 0.01, ego)
+        self.uses_hint = bool(ego.plan_hint)
+        self.actor = EgoNet(local_channels, 3, planning.N_MOVES if self.uses_hint else 0, N_ACTIONS, 0.01, ego)
         self.critic_input = cfg.critic_input
         self.reads_state = cfg.critic_input == "state"
         scalars = 2 if (cfg.critic_scalars and self.reads_state) else 0
@@ -147,7 +155,7 @@ class EgocentricActorCritic(nn.Module):
             # free, obstacle, staleness, agents, pheromone, own trail | free, obstacle, staleness, agents, pheromone
             self.critic = EgoNet(6, 5, scalars, 1, 1.0, ego)
         elif cfg.critic_input == "local":
-            self.critic = EgoNet(local_channels, 3, 0, 1, 1.0, ego)
+            self.critic = EgoNet(local_channels, 3, planning.N_MOVES if self.uses_hint else 0, 1, 1.0, ego)
         else:
             raise ValueError(f"model=egocentric supports critic_input 'state' or 'local', not {cfg.critic_input!r}")
         self.uses_scalars = scalars > 0
@@ -181,6 +189,8 @@ class EgocentricActorCritic(nn.Module):
             "coarse": coarse.reshape(e, u, *coarse.shape[1:]),
             "mask": feat.action_mask(flat[:, 0], rows, cols).reshape(e, u, N_ACTIONS),
         }
+        if self.uses_hint:
+            inputs["hint"] = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES)
         if state is not None and self.reads_state:
             local, coarse = views.state_views(state, grid, cells, self.radius, ego.coarse_window, ego.coarse_block)
             inputs["state_local"] = local.reshape(e, u, *local.shape[1:])
@@ -196,7 +206,8 @@ class EgocentricActorCritic(nn.Module):
         """Actor logits float32 [E, U, 4]; masked moves get :data:`MASKED_LOGIT` when ``action_mask`` is on."""
         local = inputs["local"]
         e, u = local.shape[:2]
-        logits = self.actor(_flat(local), _flat(inputs["coarse"])).reshape(e, u, N_ACTIONS).float()
+        hint = _flat(inputs["hint"]) if self.uses_hint else None
+        logits = self.actor(_flat(local), _flat(inputs["coarse"]), hint).reshape(e, u, N_ACTIONS).float()
         return feat.apply_mask(logits, inputs["mask"]) if self.cfg.action_mask else logits
 
     def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -213,7 +224,7 @@ class EgocentricActorCritic(nn.Module):
         else:
             local = inputs["local"]
             e, u = local.shape[:2]
-            value = self.critic(_flat(local), _flat(inputs["coarse"]))
+            value = self.critic(_flat(local), _flat(inputs["coarse"]), _flat(inputs["hint"]) if self.uses_hint else None)
         return value.reshape(e, u).float()
 
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
