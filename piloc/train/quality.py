@@ -61,6 +61,13 @@ def _cell(hit) -> str:
     return "not reached" if hit is None else f"{hit[0]:.1f} min, {hit[1] / 1e6:.2f} M"
 
 
+def model_label(network) -> str:
+    """The network's name as the model config group calls it: paper, egocentric or egocentric-hint."""
+    model = str(network.model)
+    hint = model == "egocentric" and bool(network.get("egocentric", {}).get("plan_hint", False))
+    return "egocentric-hint" if hint else model
+
+
 def quality_table(run_dirs) -> str:
     """The markdown table of the module doc for ``run_dirs``."""
     frontier_cache: dict[str, float] = {}
@@ -78,8 +85,8 @@ def quality_table(run_dirs) -> str:
             frontier_cache[key] = frontier_on_validation(run_dir)
         frontier = frontier_cache[key]
         sr, steps, minutes = best_validation(metrics)
-        rows.append([run_dir.name, str(saved.train.network.model), *(_cell(first_reaching(metrics, level))
-                                                                      for level in LEVELS),
+        rows.append([run_dir.name, model_label(saved.train.network), *(_cell(first_reaching(metrics, level))
+                                                                        for level in LEVELS),
                      f"{100 * frontier:.1f}%: {_cell(first_reaching(metrics, frontier))}",
                      f"{100 * sr:.1f}% / {steps:.1f} at {minutes:.1f} min",
                      f"{metrics['wall_time'][-1] / 60:.1f} min, {metrics['agent_steps'][-1] / 1e6:.2f} M"])

@@ -1,0 +1,35 @@
+"""``piloc bench quality``: time to quality from a real run's validation rows, beside Frontier on the same scenarios."""
+
+import csv
+
+from piloc.cli import main
+from piloc.train.quality import best_validation, first_reaching
+
+
+def test_first_reaching_and_best_validation_read_the_validation_rows_only():
+    nan = float("nan")
+    metrics = {"wall_time": [60.0, 120.0, 180.0, 240.0], "agent_steps": [10, 20, 30, 40],
+               "val_success_rate": [nan, 0.9, 0.96, 0.96], "val_average_steps": [nan, 120.0, 100.0, 90.0]}
+    assert first_reaching(metrics, 0.90) == (2.0, 20)
+    assert first_reaching(metrics, 0.95) == (3.0, 30)
+    assert first_reaching(metrics, 0.99) is None
+    assert best_validation(metrics) == (0.96, 90.0, 4.0), "ties in SR go to the lower AS"
+
+
+def test_bench_quality_tabulates_a_trained_run_and_names_its_model(tmp_path, capsys):
+    run = tmp_path / "hint-run"
+    assert main(["train", "piloc", "model=egocentric-hint", "train=tiny", "train.validate_every=4",
+                 "train.validation_scenarios=4", "--run-dir", str(run)]) == 0
+    capsys.readouterr()
+    assert main(["bench", "quality", str(run)]) == 0
+    table = capsys.readouterr().out.strip().splitlines()
+    assert table[0].startswith("| run | model | val SR >= 90% |") and len(table) == 3
+    cells = [cell.strip() for cell in table[2].strip("|").split("|")]
+    assert cells[:2] == ["hint-run", "egocentric-hint"]
+    with open(run / "metrics.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    validations = [float(row["val_success_rate"]) for row in rows if row["val_success_rate"]]
+    assert len(validations) == 4, "train=tiny runs 16 updates: a validation every 4"
+    assert cells[5].startswith(f"{100 * max(validations):.1f}% / ")
+    assert cells[4].split(":")[0].endswith("%"), "Frontier's SR on the same validation scenarios"
+    assert cells[6].endswith(f"{int(rows[-1]['agent_steps']) / 1e6:.2f} M")
