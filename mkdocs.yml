@@ -122,6 +122,7 @@ nav:
           - piloc.train.egocentric: reference/api/train-egocentric.md
           - piloc.train.features: reference/api/train-features.md
           - piloc.train.view_kernels: reference/api/train-view_kernels.md
+          - piloc.train.plan_hint: reference/api/train-plan_hint.md
           - piloc.train.validation: reference/api/train-validation.md
           - piloc.train.policy: reference/api/train-policy.md
           - piloc.train.checkpoints: reference/api/train-checkpoints.md
