@@ -206,9 +206,13 @@ class EgocentricActorCritic(nn.Module):
         """Actor logits float32 [E, U, 4]; masked moves get :data:`MASKED_LOGIT` when ``action_mask`` is on."""
         local = inputs["local"]
         e, u = local.shape[:2]
-        hint = _flat(inputs["hint"]) if self.uses_hint else None
-        logits = self.actor(_flat(local), _flat(inputs["coarse"]), hint).reshape(e, u, N_ACTIONS).float()
+        logits = self.actor(*self._actor_inputs(inputs)).reshape(e, u, N_ACTIONS).float()
         return feat.apply_mask(logits, inputs["mask"]) if self.cfg.action_mask else logits
+
+    def _actor_inputs(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
+        """What the actor's network (and a "local" critic's) takes: the flattened views, then the hint if it reads one."""
+        views = (_flat(inputs["local"]), _flat(inputs["coarse"]))
+        return (*views, _flat(inputs["hint"])) if self.uses_hint else views
 
     def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Critic values float32 [E, U] (normaliser units)."""
@@ -224,7 +228,7 @@ class EgocentricActorCritic(nn.Module):
         else:
             local = inputs["local"]
             e, u = local.shape[:2]
-            value = self.critic(_flat(local), _flat(inputs["coarse"]), _flat(inputs["hint"]) if self.uses_hint else None)
+            value = self.critic(*self._actor_inputs(inputs))
         return value.reshape(e, u).float()
 
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
