@@ -31,14 +31,7 @@ fi
 case "$job" in
     main) exec "$venv/bin/piloc" main "$@" ;;
     install) echo "piloc is installed in $venv" ;;
-    # pytest-xdist workers: one per core, and at least 4. A process that has compiled
-    # many Taichi kernels (many world shapes) rarely segfaults inside Taichi's launch
-    # (piloc/sim/launch.py); more workers each compile fewer of the suite's shapes, and
-    # Taichi's offline cache lets them share the compiling. PILOC_TEST_WORKERS=0 runs
-    # the suite in this process.
-    test)
-        workers=$(nproc 2>/dev/null || echo 2)
-        [ "$workers" -lt 4 ] && workers=4
-        exec "$python" -m pytest -q -n "${PILOC_TEST_WORKERS:-$workers}" "$@" ;;
+    # One pytest worker per core (pytest-xdist); PILOC_TEST_WORKERS=0 runs in this process.
+    test) exec "$python" -m pytest -q -n "${PILOC_TEST_WORKERS:-auto}" "$@" ;;
     *) echo "usage: bash run.sh main|test|install [extra arguments]" >&2; exit 2 ;;
 esac
