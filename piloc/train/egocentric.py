@@ -147,7 +147,8 @@ class EgocentricActorCritic(nn.Module):
         self.radius = ego.local_radius
         local_channels = 4 + (window is not None)
         self.uses_hint = bool(ego.plan_hint)
-        self.actor = EgoNet(local_channels, 3, planning.N_MOVES if self.uses_hint else 0, N_ACTIONS, 0.01, ego)
+        hint_inputs = planning.N_MOVES if self.uses_hint else 0
+        self.actor = EgoNet(local_channels, 3, hint_inputs, N_ACTIONS, 0.01, ego)
         self.critic_input = cfg.critic_input
         self.reads_state = cfg.critic_input == "state"
         scalars = 2 if (cfg.critic_scalars and self.reads_state) else 0
@@ -155,7 +156,7 @@ class EgocentricActorCritic(nn.Module):
             # free, obstacle, staleness, agents, pheromone, own trail | free, obstacle, staleness, agents, pheromone
             self.critic = EgoNet(6, 5, scalars, 1, 1.0, ego)
         elif cfg.critic_input == "local":
-            self.critic = EgoNet(local_channels, 3, planning.N_MOVES if self.uses_hint else 0, 1, 1.0, ego)
+            self.critic = EgoNet(local_channels, 3, hint_inputs, 1, 1.0, ego)
         else:
             raise ValueError(f"model=egocentric supports critic_input 'state' or 'local', not {cfg.critic_input!r}")
         self.uses_scalars = scalars > 0
@@ -211,8 +212,8 @@ class EgocentricActorCritic(nn.Module):
 
     def _actor_inputs(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
         """What the actor's network (and a "local" critic's) takes: the flattened views, then the hint if it reads one."""
-        views = (_flat(inputs["local"]), _flat(inputs["coarse"]))
-        return (*views, _flat(inputs["hint"])) if self.uses_hint else views
+        flat_views = (_flat(inputs["local"]), _flat(inputs["coarse"]))
+        return (*flat_views, _flat(inputs["hint"])) if self.uses_hint else flat_views
 
     def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Critic values float32 [E, U] (normaliser units)."""
