@@ -1,5 +1,6 @@
 """The plan hint of ``model=egocentric-hint``: a BFS on the agent's own map to its nearest frontier or stalest cell."""
 
+import math
 from collections import deque
 from dataclasses import replace
 
@@ -8,7 +9,7 @@ import torch
 from small_world import TINY_NET, WORLD, tiny_env
 from test_egocentric import SMALL, lived_in_observation
 
-from piloc.config import load_config, train_config
+from piloc.config import ConfigError, load_config, train_config
 from piloc.sim.kernels import CODE_FREE, CODE_OBSTACLE, CODE_UNKNOWN
 from piloc.train import features as feat
 from piloc.train.egocentric import EgocentricActorCritic
@@ -145,13 +146,47 @@ def test_the_hint_model_feeds_the_hint_to_the_actor_and_its_logits_follow_it(cri
     assert not train_config(plain).network.egocentric.plan_hint, "off by default"
 
 
-def test_a_hint_model_trains_and_its_policy_file_plays_with_the_hint(tmp_path):
+def test_the_hint_bias_starts_the_actor_on_the_hinted_move_and_is_an_actor_weight():
+    network = train_config(load_config("piloc", ["model=egocentric-hint-bias"])).network
+    assert network.egocentric.plan_hint and network.egocentric.plan_hint_bias == 2.0
+    network.egocentric = replace(SMALL, plan_hint=True, plan_hint_bias=2.0)
+    torch.manual_seed(0)
+    observation, _ = lived_in_observation(size=30, batch=4, steps=15)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, network)
+    inputs = model.prepare(observation["grid"], observation["pheromone"], observation["state"], torch.zeros(4, 2))
+    hinted = inputs["hint"].sum(dim=-1) == 1
+    assert hinted.all(), "every agent 15 steps in still has a frontier"
+    probabilities = model.logits_of(inputs).softmax(dim=-1)
+    on_hint = (probabilities * inputs["hint"]).sum(dim=-1)
+    allowed = inputs["mask"].sum(dim=-1).float()
+    # The output layer starts near zero, so the hinted move gets about e^2 / (e^2 + allowed - 1).
+    expected = math.exp(2.0) / (math.exp(2.0) + allowed - 1)
+    assert torch.allclose(on_hint, expected, atol=0.05), (on_hint, expected)
+    # The weight is the actor's, so the actor's optimiser and gradient clip reach it.
+    assert any(p is model.actor.hint_weight for p in model.actor.parameters())
+    (-on_hint.log().sum()).backward()
+    assert model.actor.hint_weight.grad is not None and model.actor.hint_weight.grad < 0, \
+        "more weight makes the hinted move likelier"
+    without = replace(network, egocentric=replace(SMALL, plan_hint=True))
+    assert not hasattr(EgocentricActorCritic(10, 10.0, without).actor, "hint_weight")
+
+
+def test_the_hint_bias_needs_the_hint():
+    with pytest.raises(ConfigError, match="plan_hint_bias=2.0 .* needs plan_hint=true"):
+        train_config(load_config("piloc", ["train.network.egocentric.plan_hint_bias=2.0"]))
+
+
+@pytest.mark.parametrize("bias", [0.0, 2.0])
+def test_a_hint_model_trains_and_its_policy_file_plays_with_the_hint(tmp_path, bias):
     from test_train import tiny_config
 
-    network = replace(TINY_NET, egocentric=replace(TINY_NET.egocentric, plan_hint=True))
+    network = replace(TINY_NET, egocentric=replace(TINY_NET.egocentric, plan_hint=True, plan_hint_bias=bias))
     train(tiny_config(network=network), WORLD, tmp_path / "run", env_factory=tiny_env)
     policy = load_policy(tmp_path / "run" / "policy.pt")
     assert policy.model.cfg.egocentric.plan_hint and policy.model.uses_hint
+    assert policy.model.cfg.egocentric.plan_hint_bias == bias
+    if bias:
+        assert policy.model.actor.hint_weight != bias, "training moved the weight; the policy file kept it"
     observation = tiny_env(WORLD, 3).reset(seed=0)
     inputs = policy.model.prepare(observation["grid"], observation.get("pheromone"))
     assert inputs["hint"].sum(dim=-1).eq(1).all(), "every agent at the start of an episode has a frontier"

@@ -76,9 +76,17 @@ class EgocentricModelConfig:
     #: map to its nearest frontier, or to its stalest cell once none is left
     #: (piloc.train.plan_hint), as four more inputs beside the views.
     plan_hint: bool = False
+    #: With plan_hint: the starting value of a learned weight that also adds the
+    #: one-hot hint to the actor's logits, so that "follow the hint" is where
+    #: training starts (2.0: about 0.7 of the moves at first). 0 adds no weight:
+    #: the hint is then only an input.
+    plan_hint_bias: float = field(default=0.0, metadata=allowed(0.0))
 
     def validate(self) -> "EgocentricModelConfig":
         check_fields(self, "train.network.egocentric")
+        if self.plan_hint_bias and not self.plan_hint:
+            raise ConfigError(f"train.network.egocentric.plan_hint_bias={self.plan_hint_bias} adds the plan hint to "
+                              "the logits, so it needs plan_hint=true (model=egocentric-hint-bias sets both)")
         for view in ("local", "coarse"):
             channels, strides = getattr(self, f"{view}_channels"), getattr(self, f"{view}_strides")
             if len(tuple(channels)) != len(tuple(strides)):

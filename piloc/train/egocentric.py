@@ -26,7 +26,10 @@ depend on the map size, so a policy trained on 60x60 maps runs on 40x40 or
 With ``plan_hint`` (``model=egocentric-hint``) the actor also reads the
 plan hint of :mod:`piloc.train.plan_hint`, a one-hot first move of a
 shortest path on the agent's own map to its nearest frontier (or stalest
-cell), concatenated with the two views' features.
+cell), concatenated with the two views' features. With ``plan_hint_bias``
+(``model=egocentric-hint-bias``) a learned weight, starting at that value,
+also adds the one-hot hint to the logits (:class:`HintBiasedNet`): training
+then starts from "mostly follow the hint" rather than from uniform moves.
 
 The critic (centralised training) reads the same two views cut from the
 **global state** around each agent: the union of all agents' maps, every
@@ -121,6 +124,22 @@ class EgoNet(nn.Module):
             return self.out(hidden.float())
 
 
+class HintBiasedNet(EgoNet):
+    """An actor :class:`EgoNet` that also adds ``hint_weight * hint`` to its logits.
+
+    The hint (float32 [K, 4], one-hot or zeros) is the network's scalar input
+    as well. ``hint_weight`` is one learned float32 scalar; the output layer
+    starts near zero (gain 0.01), so at first the logits are the weighted hint.
+    """
+
+    def __init__(self, local_channels: int, coarse_channels: int, cfg: EgocentricModelConfig):
+        super().__init__(local_channels, coarse_channels, planning.N_MOVES, N_ACTIONS, 0.01, cfg)
+        self.hint_weight = nn.Parameter(torch.tensor(float(cfg.plan_hint_bias)))
+
+    def forward(self, local: torch.Tensor, coarse: torch.Tensor, hint: torch.Tensor) -> torch.Tensor:
+        return super().forward(local, coarse, hint) + self.hint_weight * hint.float()
+
+
 def _flat(x: torch.Tensor) -> torch.Tensor:
     """[E, U, ...] -> [E*U, ...] (a view)."""
     return x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
@@ -148,7 +167,10 @@ class EgocentricActorCritic(nn.Module):
         local_channels = 4 + (window is not None)
         self.uses_hint = bool(ego.plan_hint)
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
-        self.actor = EgoNet(local_channels, 3, hint_inputs, N_ACTIONS, 0.01, ego)
+        if self.uses_hint and ego.plan_hint_bias:
+            self.actor = HintBiasedNet(local_channels, 3, ego)
+        else:
+            self.actor = EgoNet(local_channels, 3, hint_inputs, N_ACTIONS, 0.01, ego)
         self.critic_input = cfg.critic_input
         self.reads_state = cfg.critic_input == "state"
         scalars = 2 if (cfg.critic_scalars and self.reads_state) else 0

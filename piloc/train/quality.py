@@ -62,10 +62,12 @@ def _cell(hit) -> str:
 
 
 def model_label(network) -> str:
-    """The network's name as the model config group calls it: paper, egocentric or egocentric-hint."""
+    """The network's name as the model config group calls it: paper, egocentric, egocentric-hint(-bias)."""
     model = str(network.model)
-    hint = model == "egocentric" and bool(network.get("egocentric", {}).get("plan_hint", False))
-    return "egocentric-hint" if hint else model
+    ego = network.get("egocentric", {}) if model == "egocentric" else {}
+    if not ego.get("plan_hint", False):
+        return model
+    return "egocentric-hint-bias" if ego.get("plan_hint_bias", 0.0) else "egocentric-hint"
 
 
 def quality_table(run_dirs) -> str:
