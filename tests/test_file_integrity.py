@@ -114,6 +114,67 @@ def test_the_digest_sees_every_value_and_refuses_objects():
         content_digest({**content, "extra": np.zeros(2)})
 
 
+class Died(Exception):
+    """The process "died" at this file-system step."""
+
+
+def steps_that_die_at(step, monkeypatch):
+    """Make the ``step``-th torch.save, os.link or os.replace raise Died (steps count from 1)."""
+    count = [0]
+
+    def dying(real):
+        def call(*args, **kwargs):
+            count[0] += 1
+            if count[0] == step:
+                raise Died(f"step {step}: {real.__name__}")
+            return real(*args, **kwargs)
+        return call
+
+    for owner, name in ((os, "replace"), (os, "link"), (torch, "save")):
+        monkeypatch.setattr(owner, name, dying(getattr(owner, name)))
+    return count
+
+
+def test_a_kill_at_any_step_of_a_checkpoint_write_leaves_a_whole_checkpoint(tmp_path, monkeypatch):
+    from piloc.train.checkpoints import save_checkpoint
+
+    def content(update):
+        return {"update": update, "model": {"w": torch.full((64,), float(update))}}
+
+    step, steps = 1, None
+    while steps is None or step <= steps:
+        folder = tmp_path / f"die-at-{step}"
+        folder.mkdir()
+        save_checkpoint(content(1), folder / "checkpoint.pt")
+        save_checkpoint(content(2), folder / "checkpoint.pt")
+        with monkeypatch.context() as patch:
+            count = steps_that_die_at(step, patch)
+            try:
+                save_checkpoint(content(3), folder / "checkpoint.pt")
+                steps = count[0]  # the write that did not die: how many steps a write has
+            except Died:
+                pass
+        # Whenever it died, checkpoint.pt is a whole verified checkpoint, the old one or the new one,
+        # and the previous one verifies too: the one before it, or (died between keeping the old one
+        # as the previous and renaming the new one in) the old one itself.
+        latest = load_verified(folder / "checkpoint.pt", ("checkpoint",))["update"]
+        previous = load_verified(folder / PREVIOUS_CHECKPOINT_NAME, ("checkpoint",))["update"]
+        assert (latest, previous) in ((2, 1), (2, 2), (3, 2)), (step, latest, previous)
+        step += 1
+    assert steps >= 4, "the write, its rename, the previous one's link and rename, the new one's rename"
+    assert (latest, previous) == (3, 2)
+
+
+def test_a_folder_holding_only_the_previous_checkpoint_is_not_trained_over(run, tmp_path):
+    folder = copy_run(run, tmp_path)
+    (folder / "checkpoint.pt").unlink()
+    with pytest.raises(FileExistsError, match=f"already holds a run \\({PREVIOUS_CHECKPOINT_NAME}\\)"):
+        train(tiny_config(), WORLD, folder, env_factory=tiny_env)
+    with pytest.raises(FileNotFoundError, match=f"mv {folder / PREVIOUS_CHECKPOINT_NAME} {folder / 'checkpoint.pt'}"):
+        train(tiny_config(total_env_steps=4 * 8 * 4), WORLD, folder, resume=True, env_factory=tiny_env)
+    assert load_verified(folder / PREVIOUS_CHECKPOINT_NAME, ("checkpoint",))["update"] == 2
+
+
 # ============================================================ damaged checkpoints
 def test_flipped_weight_signs_are_caught_before_training_on_them(run, tmp_path):
     folder = copy_run(run, tmp_path)

@@ -110,6 +110,8 @@ def test_killed_driver_resumes_to_the_uninterrupted_results(reference, tmp_path)
     wait_for(lambda: checkpoints(out), what="the first checkpoint")
     os.killpg(driver.pid, signal.SIGKILL)  # the driver, its Ray instance and the trainer: the machine "lost power"
     driver.wait()
+    # A trainer dies with its Ray worker, a moment after the driver: judge the folder once all are gone.
+    wait_for(lambda: not trainers_of(out), timeout=60, what="the killed sweep's trainers to end")
     cut_short = [name for name in checkpoints(out) if not sweeps.trial_finished(out, name)]
     assert cut_short and not all(sweeps.trial_finished(out, name) for name in TRIALS)
     finish(piloc("sweep", "--out", str(out), "--resume", "--backend", "ray", "--workers", "1"))
@@ -140,6 +142,20 @@ def test_a_trial_whose_worker_dies_is_restarted_from_its_checkpoint(reference, t
             os.killpg(driver.pid, signal.SIGKILL)
     assert results(out) == reference
     assert resumed(out, victim)
+
+
+def trainers_of(out) -> list:
+    """The live trainer processes of the sweep in ``out`` (their --run-dir lies under it)."""
+    import psutil
+
+    found = []
+    for process in psutil.process_iter(["cmdline"]):
+        try:
+            if any(str(out) in part for part in (process.info["cmdline"] or [])) and process.is_running():
+                found.append(process)
+        except psutil.Error:  # ended while we looked
+            continue
+    return found
 
 
 def resumed(out, name) -> bool:

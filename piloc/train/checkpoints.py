@@ -18,8 +18,10 @@ A piloc file is what ``torch.save`` writes, holding one dict: the content
   so that the file stays a plain ``torch.save`` file that
   ``torch.load(path, weights_only=True)`` reads.
 * **A run keeps its last two good checkpoints.** :func:`save_checkpoint`
-  writes ``checkpoint.pt`` atomically, reads it back and verifies it, and
-  before that moves the previous (verified) one to ``checkpoint-previous.pt``.
+  writes the new checkpoint beside ``checkpoint.pt``, reads it back and
+  verifies it, and only then keeps the current one as ``checkpoint-previous.pt``
+  and renames the new one into place: a kill at any moment leaves a whole
+  ``checkpoint.pt``.
   Only a file that verified is ever called "the last good checkpoint".
 
 Every damaged case ends in :class:`DamagedFileError` (a ``ValueError``, which
@@ -98,7 +100,12 @@ def save_atomic(obj, path) -> None:
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(tmp, path)
-    directory = os.open(path.parent, os.O_RDONLY)
+    _sync_folder(path.parent)
+
+
+def _sync_folder(folder: Path) -> None:
+    """fsync a folder, so the renames in it survive a power cut."""
+    directory = os.open(folder, os.O_RDONLY)
     try:
         os.fsync(directory)
     finally:
@@ -123,20 +130,34 @@ def save_verified(content: dict, path, kind: str) -> None:
 def save_checkpoint(content: dict, path) -> None:
     """Write a checkpoint, keeping the previous one, and verify what was written.
 
-    The checkpoint already at ``path`` (verified when it was written or
-    resumed from) becomes ``checkpoint-previous.pt`` beside it; the new file
-    is then read back and verified, so a caller may call it the last good
-    checkpoint once this returns.
+    The new file is written beside ``path`` and verified first. Only then
+    does the checkpoint already at ``path`` (verified when it was written or
+    resumed from) also become ``checkpoint-previous.pt`` (a hard link: it
+    stays at ``path`` meanwhile), and the new file is renamed over ``path``.
+    So ``path`` always holds a whole, verified checkpoint, the old or the
+    new one, whenever the process is killed; renaming the old one away
+    before the new one was written left a gap of a second or more with no
+    ``checkpoint.pt`` at all, where a kill made a sweep start its trial over.
 
     Raises:
         DamagedFileError: when the file read back does not verify (a failing
-            disk); the previous checkpoint is still in place.
+            disk); ``path`` and the previous checkpoint are untouched.
     """
     path = Path(path)
+    staged = path.with_name(f".{path.name}.new")
+    save_verified(content, staged, "checkpoint")
+    try:
+        load_verified(staged, ("checkpoint",))
+    except DamagedFileError:
+        staged.unlink(missing_ok=True)
+        raise
     if path.exists():
-        os.replace(path, path.with_name(PREVIOUS_CHECKPOINT_NAME))
-    save_verified(content, path, "checkpoint")
-    load_verified(path, ("checkpoint",))
+        second_name = path.with_name(f".{PREVIOUS_CHECKPOINT_NAME}.link")
+        second_name.unlink(missing_ok=True)
+        os.link(path, second_name)
+        os.replace(second_name, path.with_name(PREVIOUS_CHECKPOINT_NAME))
+    os.replace(staged, path)
+    _sync_folder(path.parent)
 
 
 # ============================================================ reading

@@ -55,6 +55,7 @@ from omegaconf import OmegaConf
 
 from piloc.sim.config import WorldConfig
 from piloc.train.checkpoints import (
+    PREVIOUS_CHECKPOINT_NAME,
     load_verified,
     save_checkpoint,
     save_verified,
@@ -444,12 +445,16 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_path = run_dir / CHECKPOINT_NAME
+    previous_path = run_dir / PREVIOUS_CHECKPOINT_NAME
     if resume:
         if not checkpoint_path.exists():
-            raise FileNotFoundError(f"cannot resume: {checkpoint_path} does not exist")
+            advice = (f"; the run kept {previous_path}: to resume from it, mv {previous_path} {checkpoint_path}"
+                      if previous_path.exists() else "")
+            raise FileNotFoundError(f"cannot resume: {checkpoint_path} does not exist{advice}")
         _check_resumable(run_dir, cfg, world)
-    elif checkpoint_path.exists():
-        raise FileExistsError(f"{run_dir} already holds a run ({CHECKPOINT_NAME}); resume it or pick another run_dir")
+    elif checkpoint_path.exists() or previous_path.exists():
+        held = CHECKPOINT_NAME if checkpoint_path.exists() else PREVIOUS_CHECKPOINT_NAME
+        raise FileExistsError(f"{run_dir} already holds a run ({held}); resume it or pick another run_dir")
     # A run started from an experiment config records all of it (plugins, rewards, eval), so
     # resuming rebuilds the same environment; its train and world sections are the ones used here.
     resolved = run_config_yaml(cfg, world)
