@@ -154,7 +154,10 @@ def test_the_front_page_shows_the_figures_docs_figures_made():
 def test_docs_figures_writes_every_file(tmp_path):
     from piloc.studies.front_page import ASSETS, write_front_page
 
-    written = write_front_page(tmp_path, scenarios=2, workers=2, log=None)
+    # One pool worker: the 3-, 4- and 5-agent jobs then compile each team size's kernels once and the
+    # next job reads them from the kernel cache; two workers compiled each twice at the same time
+    # (about 50 s each for 5 agents on a cold cache, as in CI).
+    written = write_front_page(tmp_path, scenarios=2, workers=1, log=None)
     assert [path.name for path in written] == list(ASSETS)
     table = (tmp_path / "headline-table.md").read_text()
     assert "--scenarios 2" in table and table.count("\n|") >= 10
