@@ -165,6 +165,19 @@ def test_a_kill_at_any_step_of_a_checkpoint_write_leaves_a_whole_checkpoint(tmp_
     assert (latest, previous) == (3, 2)
 
 
+def test_without_hard_links_the_previous_checkpoint_is_a_copy(tmp_path, monkeypatch):
+    from piloc.train.checkpoints import save_checkpoint
+
+    def no_links(*args):
+        raise OSError("this file system has no hard links")
+
+    monkeypatch.setattr(os, "link", no_links)
+    for update in (1, 2):
+        save_checkpoint({"update": update, "model": {"w": torch.zeros(8)}}, tmp_path / "checkpoint.pt")
+    assert load_verified(tmp_path / "checkpoint.pt", ("checkpoint",))["update"] == 2
+    assert load_verified(tmp_path / PREVIOUS_CHECKPOINT_NAME, ("checkpoint",))["update"] == 1
+
+
 def test_a_folder_holding_only_the_previous_checkpoint_is_not_trained_over(run, tmp_path):
     folder = copy_run(run, tmp_path)
     (folder / "checkpoint.pt").unlink()

@@ -36,6 +36,7 @@ import hashlib
 import os
 import pickle
 import random
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -154,7 +155,10 @@ def save_checkpoint(content: dict, path) -> None:
     if path.exists():
         second_name = path.with_name(f".{PREVIOUS_CHECKPOINT_NAME}.link")
         second_name.unlink(missing_ok=True)
-        os.link(path, second_name)
+        try:
+            os.link(path, second_name)
+        except OSError:  # a file system without hard links: a copy keeps the same bytes, more slowly
+            shutil.copyfile(path, second_name)
         os.replace(second_name, path.with_name(PREVIOUS_CHECKPOINT_NAME))
     os.replace(staged, path)
     _sync_folder(path.parent)
