@@ -183,10 +183,10 @@ def load_verified(path, kinds: tuple[str, ...] = KINDS, map_location: str = "cpu
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist{_advice(path, kinds)}")
+        raise FileNotFoundError(f"{path} does not exist{recovery_advice(path, kinds)}")
     size = path.stat().st_size
     if size == 0:
-        raise DamagedFileError(f"{path} is empty (0 bytes): its write never finished{_advice(path, kinds)}")
+        raise DamagedFileError(f"{path} is empty (0 bytes): its write never finished{recovery_advice(path, kinds)}")
     try:
         saved = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as error:
@@ -197,10 +197,10 @@ def load_verified(path, kinds: tuple[str, ...] = KINDS, map_location: str = "cpu
                 f"(unpickling can run code; {reason}). If it is a checkpoint an older piloc wrote and you trust "
                 f"it, convert it once: piloc convert-file {path}") from None
         raise DamagedFileError(f"{path} is not readable as a piloc file ({reason}): it is damaged or another "
-                               f"kind of file{_advice(path, kinds)}") from None
+                               f"kind of file{recovery_advice(path, kinds)}") from None
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, KeyError, IndexError) as error:
         raise DamagedFileError(f"{path} is truncated or damaged ({size:,} bytes; torch.load: {_first_line(error)})"
-                               f"{_advice(path, kinds)}") from None
+                               f"{recovery_advice(path, kinds)}") from None
     if not isinstance(saved, dict):
         raise DamagedFileError(f"{path} holds a {type(saved).__name__}, not a piloc checkpoint or policy")
     header = saved.pop(HEADER_KEY, None)
@@ -225,7 +225,7 @@ def load_verified(path, kinds: tuple[str, ...] = KINDS, map_location: str = "cpu
     if computed != header.get("sha256"):
         raise DamagedFileError(
             f"{path} is damaged: its content does not match the checksum written with it "
-            f"(stored {str(header.get('sha256'))[:12]}..., now {computed[:12]}...){_advice(path, kinds)}")
+            f"(stored {str(header.get('sha256'))[:12]}..., now {computed[:12]}...){recovery_advice(path, kinds)}")
     return saved
 
 
@@ -247,7 +247,7 @@ def _first_line(error: BaseException) -> str:
     return text[0][:160] if text else type(error).__name__
 
 
-def _advice(path: Path, kinds: tuple[str, ...]) -> str:
+def recovery_advice(path: Path, kinds: tuple[str, ...]) -> str:
     """What to do about a bad ``path``: the previous checkpoint, or where policies come from."""
     previous = path.with_name(PREVIOUS_CHECKPOINT_NAME)
     if "checkpoint" in kinds and path.name != PREVIOUS_CHECKPOINT_NAME and previous.is_file():

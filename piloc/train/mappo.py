@@ -57,6 +57,7 @@ from piloc.sim.config import WorldConfig
 from piloc.train.checkpoints import (
     PREVIOUS_CHECKPOINT_NAME,
     load_verified,
+    recovery_advice,
     save_checkpoint,
     save_verified,
 )
@@ -448,9 +449,8 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
     previous_path = run_dir / PREVIOUS_CHECKPOINT_NAME
     if resume:
         if not checkpoint_path.exists():
-            advice = (f"; the run kept {previous_path}: to resume from it, mv {previous_path} {checkpoint_path}"
-                      if previous_path.exists() else "")
-            raise FileNotFoundError(f"cannot resume: {checkpoint_path} does not exist{advice}")
+            raise FileNotFoundError(f"cannot resume: {checkpoint_path} does not exist"
+                                    f"{recovery_advice(checkpoint_path, ('checkpoint',))}")
         _check_resumable(run_dir, cfg, world)
     elif checkpoint_path.exists() or previous_path.exists():
         held = CHECKPOINT_NAME if checkpoint_path.exists() else PREVIOUS_CHECKPOINT_NAME
