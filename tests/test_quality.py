@@ -2,8 +2,11 @@
 
 import csv
 
+from omegaconf import OmegaConf
+
 from piloc.cli import main
-from piloc.train.quality import best_validation, first_reaching
+from piloc.config import load_config, train_config
+from piloc.train.quality import best_validation, first_reaching, model_label
 
 
 def test_first_reaching_and_best_validation_read_the_validation_rows_only():
@@ -33,3 +36,12 @@ def test_bench_quality_tabulates_a_trained_run_and_names_its_model(tmp_path, cap
     assert cells[5].startswith(f"{100 * max(validations):.1f}% / ")
     assert cells[4].split(":")[0].endswith("%"), "Frontier's SR on the same validation scenarios"
     assert cells[6].endswith(f"{int(rows[-1]['agent_steps']) / 1e6:.2f} M")
+
+
+
+def test_the_model_label_names_each_model_config():
+    for name in ("paper", "egocentric", "egocentric-hint", "egocentric-hint-bias", "egocentric-frontier-hint-bias"):
+        network = OmegaConf.structured(train_config(load_config("piloc", [f"model={name}"])).network)
+        assert model_label(network) == name
+    network = OmegaConf.create({"model": "egocentric", "egocentric": {"frontier_channel": True}})
+    assert model_label(network) == "egocentric + frontier channel"

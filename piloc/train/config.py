@@ -81,6 +81,11 @@ class EgocentricModelConfig:
     #: training starts (2.0: about 0.7 of the moves at first). 0 adds no weight:
     #: the hint is then only an input.
     plan_hint_bias: float = field(default=0.0, metadata=allowed(0.0))
+    #: Add a frontier channel to each of the actor's views: 1 on the local view's
+    #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's
+    #: blocks holding such a cell (piloc.train.view_kernels). The coarse view's means
+    #: wash a doorway one or two cells wide out of its 4x4 block; this keeps it.
+    frontier_channel: bool = False
 
     def validate(self) -> "EgocentricModelConfig":
         check_fields(self, "train.network.egocentric")

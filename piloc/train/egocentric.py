@@ -23,6 +23,10 @@ output layer. About 0.6 M parameters each for the actor and the critic. Inputs n
 depend on the map size, so a policy trained on 60x60 maps runs on 40x40 or
 80x80 maps (the coarse view then covers a smaller or larger share of the map).
 
+With ``frontier_channel`` (``model=egocentric-frontier-hint-bias``) each
+actor view gains a frontier channel (:mod:`piloc.train.view_kernels`): the
+known-free cells beside unknown ones, where the team has not looked yet.
+
 With ``plan_hint`` (``model=egocentric-hint``) the actor also reads the
 plan hint of :mod:`piloc.train.plan_hint`, a one-hot first move of a
 shortest path on the agent's own map to its nearest frontier (or stalest
@@ -41,7 +45,8 @@ with its own weights.
 
 Shapes with ``E`` environment-samples, ``U`` agents, ``S = 2r + 1``, ``W``
 the coarse window: prepared inputs (:meth:`EgocentricActorCritic.prepare`)
-``local`` float32 [E, U, S, S, C], ``coarse`` [E, U, W, W, 3], ``mask`` bool
+``local`` float32 [E, U, S, S, C], ``coarse`` [E, U, W, W, C'] (C' = 3, 4 with
+the frontier channel), ``mask`` bool
 [E, U, 4], and for a state critic ``state_local`` [E, U, S, S, 6],
 ``state_coarse`` [E, U, W, W, 5], ``scalars`` [E, 2], and with ``plan_hint``
 ``hint`` [E, U, 4]. Channels-last views of
@@ -164,13 +169,14 @@ class EgocentricActorCritic(nn.Module):
         self.cfg, ego = cfg, cfg.egocentric
         self.window, self.pheromone_scale = window, float(pheromone_scale)
         self.radius = ego.local_radius
-        local_channels = 4 + (window is not None)
+        self.frontier = bool(ego.frontier_channel)
+        local_channels, coarse_channels = views.actor_channels(window is not None, self.frontier)
         self.uses_hint = bool(ego.plan_hint)
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
         if self.uses_hint and ego.plan_hint_bias:
-            self.actor = HintBiasedNet(local_channels, 3, ego)
+            self.actor = HintBiasedNet(local_channels, coarse_channels, ego)
         else:
-            self.actor = EgoNet(local_channels, 3, hint_inputs, N_ACTIONS, 0.01, ego)
+            self.actor = EgoNet(local_channels, coarse_channels, hint_inputs, N_ACTIONS, 0.01, ego)
         self.critic_input = cfg.critic_input
         self.reads_state = cfg.critic_input == "state"
         scalars = 2 if (cfg.critic_scalars and self.reads_state) else 0
@@ -178,7 +184,7 @@ class EgocentricActorCritic(nn.Module):
             # free, obstacle, staleness, agents, pheromone, own trail | free, obstacle, staleness, agents, pheromone
             self.critic = EgoNet(6, 5, scalars, 1, 1.0, ego)
         elif cfg.critic_input == "local":
-            self.critic = EgoNet(local_channels, 3, hint_inputs, 1, 1.0, ego)
+            self.critic = EgoNet(local_channels, coarse_channels, hint_inputs, 1, 1.0, ego)
         else:
             raise ValueError(f"model=egocentric supports critic_input 'state' or 'local', not {cfg.critic_input!r}")
         self.uses_scalars = scalars > 0
@@ -206,7 +212,7 @@ class EgocentricActorCritic(nn.Module):
             raise ValueError("this network reads the pheromone window but the observation has no 'pheromone'")
         scent = None if self.window is None else pheromone.reshape(e * u, *pheromone.shape[-2:])
         local, coarse = views.actor_views(flat, cells, scent, self.radius, ego.coarse_window, ego.coarse_block,
-                                          self.pheromone_scale)
+                                          self.pheromone_scale, self.frontier)
         inputs = {
             "local": local.reshape(e, u, *local.shape[1:]),
             "coarse": coarse.reshape(e, u, *coarse.shape[1:]),

@@ -62,12 +62,18 @@ def _cell(hit) -> str:
 
 
 def model_label(network) -> str:
-    """The network's name as the model config group calls it: paper, egocentric, egocentric-hint(-bias)."""
+    """The network's name as the model config group calls it: paper, egocentric, egocentric-hint(-bias),
+    egocentric-frontier-hint-bias; "+ frontier channel" for a frontier channel on another egocentric model."""
     model = str(network.model)
     ego = network.get("egocentric", {}) if model == "egocentric" else {}
+    frontier = bool(ego.get("frontier_channel", False))
     if not ego.get("plan_hint", False):
-        return model
-    return "egocentric-hint-bias" if ego.get("plan_hint_bias", 0.0) else "egocentric-hint"
+        label = model
+    else:
+        label = "egocentric-hint-bias" if ego.get("plan_hint_bias", 0.0) else "egocentric-hint"
+    if frontier:
+        return "egocentric-frontier-hint-bias" if label == "egocentric-hint-bias" else f"{label} + frontier channel"
+    return label
 
 
 def quality_table(run_dirs) -> str:

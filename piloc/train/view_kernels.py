@@ -12,6 +12,12 @@ Channels (the module doc of :mod:`piloc.train.egocentric` says why):
   staleness (``M_e`` code / 250 on seen free cells), own trail (code / 255),
   and, with a pheromone window, the window's value / P_max in the centre;
 * actor coarse view, per block: the means of free, obstacle and staleness;
+* with ``frontier`` (``train.network.egocentric.frontier_channel``), one more
+  channel in each actor view: 1 on *frontier* cells (known free, with an
+  on-grid 4-neighbour that is unknown: the goal cells of the plan hint and of
+  the Frontier baseline) in the local view, and on the blocks that hold at
+  least one such cell in the coarse view (a maximum, not a mean: a doorway
+  one cell wide must not fade into its block);
 * critic local view: free, obstacle, staleness of the union map, agents'
   cells, pheromone (state code / 255), own trail;
 * critic coarse view: block means of the same first five.
@@ -24,7 +30,7 @@ import taichi as ti
 import torch
 
 from piloc.sim.backend import start_taichi
-from piloc.sim.kernels import CODE_FREE, CODE_OBSTACLE
+from piloc.sim.kernels import CODE_FREE, CODE_OBSTACLE, CODE_UNKNOWN
 
 MARK_CODE_MAX = 250
 
@@ -34,7 +40,7 @@ f32s = ti.types.ndarray(dtype=ti.f32, ndim=1)
 
 
 def view_kernels(n: int, radius: int, window: int, block: int, agents: int, pheromone_side: int,
-                 pheromone_scale: float):
+                 pheromone_scale: float, frontier: bool = False):
     """The two view kernels for one shape, compiled once per process and shape.
 
     Args:
@@ -45,21 +51,25 @@ def view_kernels(n: int, radius: int, window: int, block: int, agents: int, pher
         agents: U (the critic's views read environment ``k // U``).
         pheromone_side: the pheromone window side l, 0 for none.
         pheromone_scale: P_max.
+        frontier: add the frontier channel to the actor's views.
     """
     from piloc.sim import backend
 
-    key = (n, radius, window, block, agents, pheromone_side, float(pheromone_scale))
+    key = (n, radius, window, block, agents, pheromone_side, float(pheromone_scale), bool(frontier))
     if not backend.taichi_started():  # a model used without a simulator (tests, tools)
         start_taichi("cpu")
     return backend.compiled("egocentric views", key, lambda: _build(*key))
 
 
-def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_side: int, pheromone_scale: float):
+def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_side: int, pheromone_scale: float,
+           frontier: bool):
     side = 2 * radius + 1
     nn = n * n
     half_w = window // 2
     shift = block // 2
-    local_channels = 4 + (1 if pheromone_side else 0)
+    local_channels = 4 + (1 if pheromone_side else 0) + (1 if frontier else 0)
+    frontier_channel = local_channels - 1  # its index in the local view, when there is one
+    coarse_channels = 3 + (1 if frontier else 0)
     ph_lo = radius - pheromone_side // 2  # view index of the window's first row/col (may be negative)
     inv_block = 1.0 / (block * block)
     inv_ph = 1.0 / pheromone_scale
@@ -78,9 +88,21 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
             obstacle = 1.0
         return free, obstacle, stale
 
+    @ti.func
+    def is_frontier(grid: ti.template(), base, row, col) -> ti.f32:
+        """1.0 when the on-grid cell (row, col) is known free and an on-grid 4-neighbour is unknown."""
+        found = 0.0
+        if grid[base + row * n + col] == CODE_FREE:
+            for d in ti.static(range(4)):
+                r, c = row + (0, -1, 0, 1)[d], col + (-1, 0, 1, 0)[d]
+                if 0 <= r < n and 0 <= c < n:
+                    if grid[base + r * n + c] == CODE_UNKNOWN:
+                        found = 1.0
+        return found
+
     @ti.kernel
     def actor_views(grid: u8s, cells: i32s2, pheromone: f32s, local: f32s, coarse: f32s):
-        """grid [K*3*N*N] codes, cells [K, 2], pheromone [K*l*l] -> local [K*S*S*C], coarse [K*W*W*3]."""
+        """grid [K*3*N*N] codes, cells [K, 2], pheromone [K*l*l] -> local [K*S*S*C], coarse [K*W*W*C']."""
         samples = cells.shape[0]
         for k, i in ti.ndrange(samples, side):
             base = k * 3 * nn
@@ -88,11 +110,13 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
             for j in range(side):
                 col = cells[k, 1] - radius + j
                 out = ((k * side + i) * side + j) * local_channels
-                free, obstacle, stale, trail = 0.0, 1.0, 0.0, 0.0
+                free, obstacle, stale, trail, edge = 0.0, 1.0, 0.0, 0.0, 0.0
                 if 0 <= row < n and 0 <= col < n:
                     cell = row * n + col
                     free, obstacle, stale = planes(grid[base + cell], grid[base + nn + cell])
                     trail = ti.cast(grid[base + 2 * nn + cell], ti.f32) * (1.0 / 255.0)
+                    if ti.static(frontier):
+                        edge = is_frontier(grid, base, row, col)
                 local[out + 0] = free
                 local[out + 1] = obstacle
                 local[out + 2] = stale
@@ -103,12 +127,14 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
                     if 0 <= pi < pheromone_side and 0 <= pj < pheromone_side:
                         scent = pheromone[(k * pheromone_side + pi) * pheromone_side + pj] * inv_ph
                     local[out + 4] = scent
+                if ti.static(frontier):
+                    local[out + frontier_channel] = edge
         for k, bi in ti.ndrange(samples, window):
             base = k * 3 * nn
             top = cells[k, 0] + block * (bi - half_w) - shift
             for bj in range(window):
                 left = cells[k, 1] + block * (bj - half_w) - shift
-                free, obstacle, stale = 0.0, 0.0, 0.0
+                free, obstacle, stale, edge = 0.0, 0.0, 0.0, 0.0
                 for di, dj in ti.static(ti.ndrange(block, block)):
                     row, col = top + di, left + dj
                     if 0 <= row < n and 0 <= col < n:
@@ -117,12 +143,16 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
                         free += f
                         obstacle += o
                         stale += s
+                        if ti.static(frontier):
+                            edge = ti.max(edge, is_frontier(grid, base, row, col))
                     else:
                         obstacle += 1.0
-                out = ((k * window + bi) * window + bj) * 3
+                out = ((k * window + bi) * window + bj) * coarse_channels
                 coarse[out + 0] = free * inv_block
                 coarse[out + 1] = obstacle * inv_block
                 coarse[out + 2] = stale * inv_block
+                if ti.static(frontier):
+                    coarse[out + 3] = edge
 
     @ti.kernel
     def state_views(state: u8s, grid: u8s, cells: i32s2, local: f32s, coarse: f32s):
@@ -173,30 +203,34 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
                 coarse[out + 3] = occupied * inv_block
                 coarse[out + 4] = scent * inv_block
 
-    return actor_views, state_views, local_channels
+    return actor_views, state_views, local_channels, coarse_channels
 
 
+def actor_channels(pheromone: bool, frontier: bool) -> tuple[int, int]:
+    """Channels of the actor's local and coarse views: (4 or 5 with the pheromone window, +1 with the frontier; 3, +1)."""
+    return 4 + int(pheromone) + int(frontier), 3 + int(frontier)
 
 
 def actor_views(grid: torch.Tensor, cells: torch.Tensor, pheromone, radius: int, window: int,
-                block: int, pheromone_scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+                block: int, pheromone_scale: float, frontier: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """The actor's local and coarse views.
 
     Args:
         grid: uint8 [K, 3, N, N]; cells: int32 [K, 2] (row, col) of each agent;
-        pheromone: float32 [K, l, l] or None.
+        pheromone: float32 [K, l, l] or None; frontier: add the frontier channels.
     Returns:
-        ``local`` float32 [K, S, S, C] (C = 5 with a pheromone window, else 4) and
-        ``coarse`` float32 [K, W, W, 3].
+        ``local`` float32 [K, S, S, C] (C = 5 with a pheromone window, else 4; one
+        more with ``frontier``, last) and ``coarse`` float32 [K, W, W, C'] (C' = 3,
+        4 with ``frontier``).
     """
     k, _, n, _ = grid.shape
     side = 2 * radius + 1
     l = 0 if pheromone is None else pheromone.shape[-1]
-    kernel, _, channels = view_kernels(n, radius, window, block, 1, l, pheromone_scale)
+    kernel, _, channels, coarse_channels = view_kernels(n, radius, window, block, 1, l, pheromone_scale, frontier)
     # The outputs live where the inputs do: on Taichi's CUDA backend the kernels read
     # and write torch's CUDA tensors in place.
     local = torch.empty((k, side, side, channels), dtype=torch.float32, device=grid.device)
-    coarse = torch.empty((k, window, window, 3), dtype=torch.float32, device=grid.device)
+    coarse = torch.empty((k, window, window, coarse_channels), dtype=torch.float32, device=grid.device)
     scent = torch.zeros(1, device=grid.device) if pheromone is None else pheromone.contiguous().view(-1)
     kernel(grid.contiguous().view(-1), cells.contiguous(), scent, local.view(-1), coarse.view(-1))
     return local, coarse
@@ -214,7 +248,7 @@ def state_views(state: torch.Tensor, grid: torch.Tensor, cells: torch.Tensor, ra
     """
     e, u, _, n, _ = grid.shape
     side = 2 * radius + 1
-    _, kernel, _ = view_kernels(n, radius, window, block, u, 0, 1.0)
+    _, kernel, _, _ = view_kernels(n, radius, window, block, u, 0, 1.0)
     local = torch.empty((e * u, side, side, 6), dtype=torch.float32, device=grid.device)
     coarse = torch.empty((e * u, window, window, 5), dtype=torch.float32, device=grid.device)
     kernel(state.contiguous().view(-1), grid.contiguous().view(-1), cells.contiguous(), local.view(-1), coarse.view(-1))
