@@ -86,7 +86,9 @@ def test_the_frontier_channel_on_lived_in_observations_matches_the_reference():
 def test_the_frontier_model_reads_the_channel_and_its_policy_file_keeps_it(tmp_path):
     network = train_config(load_config("piloc", ["model=egocentric-frontier-hint-bias"])).network
     assert network.egocentric.frontier_channel and network.egocentric.plan_hint_bias == 2.0
-    assert not train_config(load_config("piloc")).network.egocentric.frontier_channel, "off by default"
+    assert train_config(load_config("piloc")).network == network, "the default experiment's model"
+    plain = train_config(load_config("piloc", ["model=egocentric"])).network.egocentric
+    assert not plain.frontier_channel and not plain.plan_hint, "model=egocentric has neither"
     model = EgocentricActorCritic(11, 10.0, NetworkConfig(egocentric=replace(SMALL, frontier_channel=True)))
     observation, _ = lived_in_observation(size=30, batch=2, steps=10)
     inputs = model.prepare(observation["grid"], observation["pheromone"], observation["state"], torch.zeros(2, 2))

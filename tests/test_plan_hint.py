@@ -142,8 +142,9 @@ def test_the_hint_model_feeds_the_hint_to_the_actor_and_its_logits_follow_it(cri
     assert not torch.equal(model.logits_of(changed), base), "the actor reads the hint"
     if critic_input == "local":
         assert not torch.equal(model.value_of(changed), model.value_of(inputs)), "IPPO's critic reads it too"
-    plain = load_config("piloc")
-    assert not train_config(plain).network.egocentric.plan_hint, "off by default"
+    assert train_config(load_config("piloc")).network.egocentric.plan_hint, "the default model reads the hint"
+    plain = load_config("piloc", ["model=egocentric"])
+    assert not train_config(plain).network.egocentric.plan_hint, "model=egocentric has none"
 
 
 def test_the_hint_bias_starts_the_actor_on_the_hinted_move_and_is_an_actor_weight():
@@ -173,7 +174,7 @@ def test_the_hint_bias_starts_the_actor_on_the_hinted_move_and_is_an_actor_weigh
 
 def test_the_hint_bias_needs_the_hint():
     with pytest.raises(ConfigError, match="plan_hint_bias=2.0 .* needs plan_hint=true"):
-        train_config(load_config("piloc", ["train.network.egocentric.plan_hint_bias=2.0"]))
+        train_config(load_config("piloc", ["model=egocentric", "train.network.egocentric.plan_hint_bias=2.0"]))
 
 
 @pytest.mark.parametrize("bias", [0.0, 2.0])

@@ -67,8 +67,8 @@ train:
   critic_lr: 0.0005
   adam_eps: 1.0e-05
   anneal_lr: false
-  epochs: 2
-  minibatches: 8
+  epochs: 1
+  minibatches: 16
   max_grad_norm: 0.5
   gamma: 0.99
   gae_lambda: 0.95
@@ -124,6 +124,9 @@ train:
       - 2
       features: 256
       hidden: 256
+      plan_hint: true
+      plan_hint_bias: 2.0
+      frontier_channel: true
   algo: mappo
   offpolicy:
     replay_capacity: 1024
@@ -149,6 +152,7 @@ train:
     alpha_lr: 0.0003
   seed: 2
   precision: auto
+  device: cpu
   validate_every: 40
   validation_scenarios: 128
   validation_seed: 1000
@@ -169,6 +173,7 @@ eval:
   bootstrap_samples: 2000
   bootstrap_seed: 0
   deterministic: false
+  device: cpu
   threads: null
 plugins:
   comm:

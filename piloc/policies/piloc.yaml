@@ -14,6 +14,7 @@ world:
   max_steps: 250
   history_length: 10
   pheromone_observation: true
+  backend: cpu
 maps:
   source: dungeon
   train_split: train
@@ -66,8 +67,8 @@ train:
   critic_lr: 0.0005
   adam_eps: 1.0e-05
   anneal_lr: false
-  epochs: 2
-  minibatches: 8
+  epochs: 1
+  minibatches: 16
   max_grad_norm: 0.5
   gamma: 0.99
   gae_lambda: 0.95
@@ -123,12 +124,39 @@ train:
       - 2
       features: 256
       hidden: 256
+      plan_hint: true
+      plan_hint_bias: 2.0
+      frontier_channel: true
+  algo: mappo
+  offpolicy:
+    replay_capacity: 1024
+    batch_size: 256
+    gradient_steps: 16
+    learning_starts: 64
+    n_step: 1
+    target_update: polyak
+    tau: 0.005
+    target_update_every: 200
+    max_grad_norm: 10.0
+  qmix:
+    mixing_embed: 32
+    state_block: 4
+    epsilon_start: 1.0
+    epsilon_end: 0.05
+    epsilon_env_steps: 100000
+    double_q: true
+  masac:
+    alpha_init: 0.1
+    autotune_alpha: true
+    target_entropy_ratio: 0.5
+    alpha_lr: 0.0003
   seed: 1
   precision: auto
+  device: cpu
   validate_every: 40
   validation_scenarios: 128
   validation_seed: 1000
-  torch_threads: 2
+  torch_threads: 1
   checkpoint_every: 10
   log_every: 1
   progress: false
@@ -139,7 +167,48 @@ eval:
   n_targets: 6
   max_steps: 250
   split: test
-  fallback: none
+  fallback: null
+  batch_size: null
   confidence: 0.95
   bootstrap_samples: 2000
+  bootstrap_seed: 0
   deterministic: false
+  device: cpu
+  threads: null
+plugins:
+  comm:
+    name: range
+    plugin: piloc-comm
+    distribution: piloc
+    version: 0.1.0
+  fallback:
+    name: none
+    plugin: piloc-fallback
+    distribution: piloc
+    version: 0.1.0
+  rewards:
+    exploration:
+      name: exploration
+      plugin: piloc-rewards
+      distribution: piloc
+      version: 0.1.0
+    reexploration:
+      name: reexploration
+      plugin: piloc-rewards
+      distribution: piloc
+      version: 0.1.0
+    collision:
+      name: collision
+      plugin: piloc-rewards
+      distribution: piloc
+      version: 0.1.0
+    pheromone:
+      name: pheromone
+      plugin: piloc-rewards
+      distribution: piloc
+      version: 0.1.0
+    target_found:
+      name: target_found
+      plugin: piloc-rewards
+      distribution: piloc
+      version: 0.1.0

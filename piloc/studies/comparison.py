@@ -177,7 +177,8 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         "paper numbers are table 1 of the paper; they appear beside every row of that method (the paper "
         "enables the hybrid mechanism at test time, so compare its PILOC with our 'PILOC + hybrid').",
         "'PILOC (paper model)' is the paper-faithful setting: the paper's whole-map network without the "
-        "action mask (model=paper); 'PILOC' is the default egocentric, masked model (docs/how-to/train.md).",
+        "action mask (model=paper); 'PILOC' is the default egocentric, masked model with the plan hint and the "
+        "frontier channel (model=egocentric-frontier-hint-bias; docs/how-to/train.md).",
         "a method with several training seeds pools their episodes; 'training seeds: sd' is the standard "
         "deviation of SR (percentage points) and AS across the training seeds.",
         "'trained for': agent-steps and wall minutes of training up to the saved policy (the best by validation), "

@@ -251,15 +251,17 @@ class TrainConfig:
     adam_eps: float = field(default=1e-5, metadata=allowed(0.0, low_open=True))
     #: Decay both learning rates linearly to 0 over total_env_steps (CleanRL's anneal_lr).
     anneal_lr: bool = False
-    #: Passes over each rollout (PPO epochs). Fewer than CleanRL's 4: the simulator
+    #: Passes over each rollout (PPO epochs). One, not CleanRL's 4: the simulator
     #: costs ~2% of training, so fresh samples are cheaper than extra passes over old
-    #: ones (each pass costs about three rollout forward passes).
-    epochs: int = field(default=2, metadata=allowed(1))
+    #: ones (each pass costs about three rollout forward passes); one epoch of 16
+    #: minibatches learned as well as two of 8 in an hour and ran more agent-steps
+    #: (docs/how-to/train.md, "One epoch of 16 minibatches, an hour").
+    epochs: int = field(default=1, metadata=allowed(1))
     #: Minibatches per epoch; each holds whole environment steps (all agents of one
-    #: environment at one time). 8 (256 environment steps, 512 agent-samples each)
-    #: gives 16 optimiser steps per update: with 2 the policy barely moved (KL per
-    #: update ~0.001, entropy stuck near its maximum; docs/how-to/train.md).
-    minibatches: int = field(default=8, metadata=allowed(1))
+    #: environment at one time). 16 (128 environment steps, 256 agent-samples each)
+    #: gives 16 optimiser steps per update: with 2 per epoch the policy barely moved
+    #: (KL per update ~0.001, entropy stuck near its maximum; docs/how-to/train.md).
+    minibatches: int = field(default=16, metadata=allowed(1))
     #: Gradient norm clip, applied to the actor and the critic separately.
     max_grad_norm: float = field(default=0.5, metadata=allowed(0.0, low_open=True))
 
