@@ -132,7 +132,7 @@ def test_a_gpu_device_without_a_gpu_is_a_clear_error(tmp_path):
     from piloc.train.mappo import train
 
     with pytest.raises(ValueError, match="train.device=cuda needs an NVIDIA GPU that torch can use.*use train.device=cpu"):
-        train(TrainConfig(total_env_steps=8, num_envs=2, rollout_length=4, progress=False, device="cuda"),
+        train(TrainConfig(total_env_steps=8, num_envs=2, rollout_length=4, minibatches=2, progress=False, device="cuda"),
               WorldConfig(), tmp_path / "run")
     with pytest.raises(ValueError, match="eval.device=cuda needs an NVIDIA GPU that torch can use.*use eval.device=cpu"):
         make_policy("checkpoint", str(TESTS.parent / "piloc" / "policies" / "piloc.pt"), device="cuda")
