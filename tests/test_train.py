@@ -467,3 +467,15 @@ def test_a_run_folder_from_before_train_device_still_resumes(tmp_path):
     config.write_text(text.replace("  device: cpu\n", ""))
     row = train(tiny_config(total_env_steps=4 * 8 * 3), WORLD, tmp_path, resume=True, env_factory=tiny_env)
     assert row["update"] == 3
+
+
+def test_the_training_benchmark_measures_the_default_experiments_model():
+    from piloc.config import load_config, train_config
+    from piloc.train.bench import run_config
+
+    train_cfg, world_cfg = run_config()
+    assert train_cfg.network == train_config(load_config("piloc")).network
+    assert train_cfg.network.egocentric.frontier_channel and train_cfg.network.egocentric.plan_hint
+    assert world_cfg.pheromone_observation, "the piloc experiment's world"
+    plain, _ = run_config(["model=egocentric", "train.epochs=2"])
+    assert not plain.network.egocentric.plan_hint and plain.epochs == 2

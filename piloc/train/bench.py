@@ -81,6 +81,15 @@ def matmul_gflops(size: int = 2048, repeats: int = 5, dtype: torch.dtype = torch
     return 2 * size**3 / best / 1e9
 
 
+def _model_name(cfg: TrainConfig) -> str:
+    """The network's name in the model config group (egocentric-frontier-hint-bias, egocentric, paper, ...)."""
+    from omegaconf import OmegaConf
+
+    from piloc.train.quality import model_label
+
+    return model_label(OmegaConf.structured(cfg.network))
+
+
 def _machine(cfg: TrainConfig) -> str:
     """The CPU, the torch threads and, for ``train.device=cuda``, the GPU."""
     text = (f"{_cpu_name()}, {os.cpu_count()} logical CPUs, train.torch_threads={cfg.torch_threads}, "
@@ -169,7 +178,7 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
     return {
         "machine": _machine(cfg),
         "config": f"num_envs={cfg.num_envs}, rollout_length={cfg.rollout_length}, epochs={cfg.epochs}, "
-                  f"minibatches={cfg.minibatches}, model={cfg.network.model}, "
+                  f"minibatches={cfg.minibatches}, model={_model_name(cfg)}, "
                   f"critic_input={cfg.network.critic_input}, precision={precision} (train.precision="
                   f"{cfg.precision}), {world.map_size}x{world.map_size} maps, {world.n_agents} agents",
         "precision": precision,
@@ -314,6 +323,19 @@ def markdown_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def run_config(overrides=()) -> tuple[TrainConfig, WorldConfig]:
+    """The ``piloc`` experiment's train and world settings (its model group included) with ``overrides``.
+
+    The benchmark measures what ``piloc train piloc`` trains: the experiment
+    config picks the default model, which the bare :class:`TrainConfig` does
+    not know (its network defaults are the plain ``egocentric`` model's).
+    """
+    from piloc.config import load_config, train_config, world_config
+
+    config = load_config("piloc", list(overrides))
+    return train_config(config), world_config(config)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m piloc.train.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=4, help="timed updates (default 4)")
@@ -322,7 +344,8 @@ def main(argv=None) -> int:
                         help="measurements in a row; the table is the median one (default 3)")
     parser.add_argument("--algos", metavar="LIST",
                         help="also compare trainers, e.g. mappo,qmix,masac (speed, samples trained, replay memory)")
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="train.* / world.* overrides")
+    parser.add_argument("overrides", nargs="*", metavar="key=value",
+                        help="overrides of the piloc experiment, e.g. model=egocentric or train.epochs=2")
     args = parser.parse_args(argv)
     from piloc.train.config import ALGOS
 
@@ -334,9 +357,7 @@ def main(argv=None) -> int:
         # At least one warmup update: the first one compiles kernels and allocates buffers.
         if getattr(args, name) < 1:
             parser.error(f"--{name}={getattr(args, name)} must be at least 1")
-    from piloc.cli.train import load_run_config
-
-    train_cfg, world_cfg = load_run_config(args.overrides)
+    train_cfg, world_cfg = run_config(args.overrides)
     runs = [run_benchmark(train_cfg, world_cfg, args.updates, args.warmup) for _ in range(args.repeats)]
     print(markdown_table(median_run(runs)))
     if algos:
