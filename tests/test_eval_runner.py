@@ -144,7 +144,9 @@ def test_a_sampled_checkpoint_plays_the_same_episodes_in_any_batch(config):
     batched = evaluate(config, make_policy("checkpoint", SHIPPED), tiny(batch_size=3))
     assert batched.episodes == whole.episodes
     other_seed = evaluate(config, make_policy("checkpoint", SHIPPED, seed=1), tiny(seed=0))
-    assert other_seed.episodes["steps"] != whole.episodes["steps"], "the policy seed picks the sampling stream"
+    # Returns, not step counts: a confident policy's 30-step episodes often all run to the limit.
+    assert other_seed.episodes["mean_return"] != whole.episodes["mean_return"], \
+        "the policy seed picks the sampling stream"
 
 
 def test_inverse_cdf_sampling_follows_the_distribution_and_skips_masked_moves():
