@@ -67,9 +67,8 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
     nn = n * n
     half_w = window // 2
     shift = block // 2
-    local_channels = 4 + (1 if pheromone_side else 0) + (1 if frontier else 0)
+    local_channels, coarse_channels = actor_channels(pheromone_side > 0, frontier)
     frontier_channel = local_channels - 1  # its index in the local view, when there is one
-    coarse_channels = 3 + (1 if frontier else 0)
     ph_lo = radius - pheromone_side // 2  # view index of the window's first row/col (may be negative)
     inv_block = 1.0 / (block * block)
     inv_ph = 1.0 / pheromone_scale
