@@ -5,7 +5,7 @@ import csv
 from omegaconf import OmegaConf
 
 from piloc.cli import main
-from piloc.config import load_config, train_config
+from piloc.config import group_choices, load_config, train_config
 from piloc.train.quality import best_validation, first_reaching, model_label
 
 
@@ -40,8 +40,18 @@ def test_bench_quality_tabulates_a_trained_run_and_names_its_model(tmp_path, cap
 
 
 def test_the_model_label_names_each_model_config():
-    for name in ("paper", "egocentric", "egocentric-hint", "egocentric-hint-bias", "egocentric-frontier-hint-bias"):
+    names = group_choices("model")
+    assert {"paper", "egocentric", "egocentric-hint", "egocentric-hint-bias", "egocentric-frontier-hint-bias",
+            "egocentric-lean"} <= set(names)
+    for name in names:
         network = OmegaConf.structured(train_config(load_config("piloc", [f"model={name}"])).network)
         assert model_label(network) == name
+        # IPPO's local critic does not change the model's name.
+        ippo = OmegaConf.structured(train_config(load_config("ippo", [f"model={name}"])).network)
+        assert ippo.critic_input == "local" and model_label(ippo) == name
     network = OmegaConf.create({"model": "egocentric", "egocentric": {"frontier_channel": True}})
     assert model_label(network) == "egocentric + frontier channel"
+    # The lean model's traits with the default widths: named by its traits, not as the lean model.
+    wide = OmegaConf.structured(train_config(load_config("piloc", ["model=egocentric-lean",
+                                                                   "train.network.egocentric.features=256"])).network)
+    assert model_label(wide) == "egocentric-frontier-hint-bias + other settings"

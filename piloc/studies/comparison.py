@@ -120,6 +120,16 @@ def _spread(values: list[float], percent: bool) -> str:
     return f"{scale * float(np.std(values, ddof=1)):.1f}"
 
 
+def default_model() -> str:
+    """The name of the piloc experiment's model in the ``model`` config group."""
+    from omegaconf import OmegaConf
+
+    from piloc.config import load_config, train_config
+    from piloc.train.quality import model_label
+
+    return model_label(OmegaConf.structured(train_config(load_config("piloc")).network))
+
+
 def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log=print) -> Path:
     """Evaluate ``methods`` (learned ones first, then the baselines you pass) and write the results folder."""
     jobs, rows = [], []
@@ -177,8 +187,8 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         "paper numbers are table 1 of the paper; they appear beside every row of that method (the paper "
         "enables the hybrid mechanism at test time, so compare its PILOC with our 'PILOC + hybrid').",
         "'PILOC (paper model)' is the paper-faithful setting: the paper's whole-map network without the "
-        "action mask (model=paper); 'PILOC' is the default egocentric, masked model with the plan hint and the "
-        "frontier channel (model=egocentric-frontier-hint-bias; docs/how-to/train.md).",
+        f"action mask (model=paper); 'PILOC' is the piloc experiment's default model, egocentric and masked "
+        f"(model={default_model()}; docs/how-to/train.md).",
         "a method with several training seeds pools their episodes; 'training seeds: sd' is the standard "
         "deviation of SR (percentage points) and AS across the training seeds.",
         "'trained for': agent-steps and wall minutes of training up to the saved policy (the best by validation), "

@@ -31,13 +31,10 @@ import taichi as ti
 import torch
 
 from piloc.sim.backend import start_taichi
-from piloc.sim.kernels import CODE_FREE, CODE_UNKNOWN
-from piloc.train.view_kernels import MARK_CODE_MAX
+from piloc.sim.kernels import CODE_FREE
+from piloc.train.view_kernels import COL_STEP, MARK_CODE_MAX, ROW_STEP, borders_unknown
 
 N_MOVES = 4
-#: Row and column steps of the actions left, up, right, down.
-ROW_STEP = (0, -1, 0, 1)
-COL_STEP = (-1, 0, 1, 0)
 UNVISITED = -1
 START = N_MOVES  # the start cell's entry in the first-move table
 
@@ -60,17 +57,6 @@ def hint_kernel(n: int):
 def _build(n: int):
     nn = n * n
 
-    @ti.func
-    def is_frontier(grid: ti.template(), base, row, col) -> ti.i32:
-        """1 when an on-grid 4-neighbour of (row, col) is unknown in the map at ``base``."""
-        found = 0
-        for d in ti.static(range(N_MOVES)):
-            r, c = row + ROW_STEP[d], col + COL_STEP[d]
-            if 0 <= r < n and 0 <= c < n:
-                if grid[base + r * n + c] == CODE_UNKNOWN:
-                    found = 1
-        return found
-
     @ti.kernel
     def plan_hints(grid: u8s, cells: i32s2, queue: i32s, first: i8s, hint: f32s):
         """grid [K*3*N*N] codes, cells [K, 2], scratch queue [K*N*N], first [K*N*N] (all -1) -> hint [K*4]."""
@@ -91,7 +77,7 @@ def _build(n: int):
                 row, col = cell // n, cell % n
                 move = ti.cast(first[scratch + cell], ti.i32)
                 if cell != start:
-                    if is_frontier(grid, base, row, col):
+                    if borders_unknown(grid, base, row, col, n):  # BFS visits known-free cells only
                         frontier_move = move
                     else:
                         code = ti.cast(grid[base + nn + cell], ti.i32)

@@ -14,6 +14,8 @@ they compare runs only when the runs had the machine to themselves.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import math
 from pathlib import Path
 
@@ -61,18 +63,62 @@ def _cell(hit) -> str:
     return "not reached" if hit is None else f"{hit[0]:.1f} min, {hit[1] / 1e6:.2f} M"
 
 
-def model_label(network) -> str:
-    """The network's name as the model config group calls it: paper, egocentric, egocentric-hint(-bias),
-    egocentric-frontier-hint-bias; "+ frontier channel" for a frontier channel on another egocentric model."""
-    model = str(network.model)
-    ego = network.get("egocentric", {}) if model == "egocentric" else {}
-    frontier = bool(ego.get("frontier_channel", False))
-    if not ego.get("plan_hint", False):
-        label = model
+#: The settings that make a network's architecture; ``critic_input`` is left out
+#: because experiments (IPPO) change it on top of a model.
+_ARCHITECTURE = ("model", "action_mask", "critic_scalars", "paper", "egocentric")
+
+
+def _architecture(network) -> dict:
+    """A network config's architecture settings as plain Python (lists as tuples), defaults filled in."""
+    from piloc.train.config import NetworkConfig
+
+    values = network if isinstance(network, dict) else OmegaConf.to_container(OmegaConf.create(network))
+    settings = dataclasses.asdict(NetworkConfig.from_dict(values))
+    if settings["model"] == "paper":
+        settings["egocentric"] = None  # unused by the paper network
     else:
-        label = "egocentric-hint-bias" if ego.get("plan_hint_bias", 0.0) else "egocentric-hint"
-    if frontier:
-        return "egocentric-frontier-hint-bias" if label == "egocentric-hint-bias" else f"{label} + frontier channel"
+        settings["paper"] = None
+    tuples = {key: tuple(value) if isinstance(value, list) else value
+              for key, value in settings.items() if key in _ARCHITECTURE and not isinstance(value, dict)}
+    for key in ("paper", "egocentric"):
+        if settings[key] is not None:
+            tuples[key] = {k: tuple(v) if isinstance(v, list) else v for k, v in settings[key].items()}
+    return tuples
+
+
+@functools.lru_cache(maxsize=1)
+def _model_configs() -> tuple[tuple[str, dict], ...]:
+    """(name, architecture) of every file of the ``model`` config group."""
+    from piloc.config import group_choices, load_config, train_config
+
+    return tuple((name, _architecture(dataclasses.asdict(train_config(load_config("piloc", [f"model={name}"]))
+                                                          .network)))
+                 for name in group_choices("model"))
+
+
+def model_label(network) -> str:
+    """The network's name as the model config group calls it (``paper``, ``egocentric``, ...,
+    ``egocentric-lean``): the group file with the same architecture, ``critic_input`` aside.
+
+    ``network`` is a run's ``train.network`` (DictConfig or dict; missing keys take the
+    defaults). A network no group file gives is described by its traits, e.g.
+    "egocentric + frontier channel", or "egocentric-hint + other settings" when
+    it has a file's traits but other widths, strides or switches.
+    """
+    mine = _architecture(network)
+    known = dict(_model_configs())
+    for name, architecture in known.items():
+        if architecture == mine:
+            return name
+    label = mine["model"]
+    ego = mine.get("egocentric")
+    if ego is not None and ego["plan_hint"]:
+        label = "egocentric-hint-bias" if ego["plan_hint_bias"] else "egocentric-hint"
+    if ego is not None and ego["frontier_channel"]:
+        label = "egocentric-frontier-hint-bias" if label == "egocentric-hint-bias" else f"{label} + frontier channel"
+    if label in known:
+        # The traits match a group file, so something else differs: widths, strides, the mask...
+        label += " + other settings"
     return label
 
 

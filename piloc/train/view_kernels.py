@@ -33,10 +33,29 @@ from piloc.sim.backend import start_taichi
 from piloc.sim.kernels import CODE_FREE, CODE_OBSTACLE, CODE_UNKNOWN
 
 MARK_CODE_MAX = 250
+#: Row and column steps of the actions left, up, right, down.
+ROW_STEP = (0, -1, 0, 1)
+COL_STEP = (-1, 0, 1, 0)
 
 u8s = ti.types.ndarray(dtype=ti.u8, ndim=1)
 i32s2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 f32s = ti.types.ndarray(dtype=ti.f32, ndim=1)
+
+
+@ti.func
+def borders_unknown(grid: ti.template(), base, row, col, n: ti.template()) -> ti.i32:
+    """1 when an on-grid 4-neighbour of (row, col) is unknown in the N x N map of codes at ``grid[base:]``.
+
+    The frontier rule of the plan hint, the frontier channel and the Frontier
+    baseline (a frontier cell is also known free; the callers check that).
+    """
+    found = 0
+    for d in ti.static(range(4)):
+        r, c = row + ROW_STEP[d], col + COL_STEP[d]
+        if 0 <= r < n and 0 <= c < n:
+            if grid[base + r * n + c] == CODE_UNKNOWN:
+                found = 1
+    return found
 
 
 def view_kernels(n: int, radius: int, window: int, block: int, agents: int, pheromone_side: int,
@@ -92,11 +111,7 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
         """1.0 when the on-grid cell (row, col) is known free and an on-grid 4-neighbour is unknown."""
         found = 0.0
         if grid[base + row * n + col] == CODE_FREE:
-            for d in ti.static(range(4)):
-                r, c = row + (0, -1, 0, 1)[d], col + (-1, 0, 1, 0)[d]
-                if 0 <= r < n and 0 <= c < n:
-                    if grid[base + r * n + c] == CODE_UNKNOWN:
-                        found = 1.0
+            found = ti.cast(borders_unknown(grid, base, row, col, n), ti.f32)
         return found
 
     @ti.kernel
