@@ -479,3 +479,28 @@ def test_the_training_benchmark_measures_the_default_experiments_model():
     assert world_cfg.pheromone_observation, "the piloc experiment's world"
     plain, _ = run_config(["model=egocentric", "train.epochs=2"])
     assert not plain.network.egocentric.plan_hint and plain.epochs == 2
+
+
+def test_ship_select_plays_both_candidates_on_fresh_scenarios_and_ships_the_better(tmp_path):
+    from piloc.eval.policies import CheckpointPolicy
+    from piloc.train.ship import select_policy, ship_policy
+    from piloc.train.validation import Validator
+
+    run = tmp_path / "run"
+    validated = tiny_config(total_env_steps=4 * 8 * 4, validate_every=2, validation_scenarios=6)
+    train(validated, WORLD, run, env_factory=tiny_env, validation_env_factory=validating_env)
+    chosen, results = select_policy(run, 6, seed=5, env=validating_env(WORLD, 6))
+    assert [path.name for path, _ in results] == ["policy-best.pt", "policy.pt"]
+    for path, result in results:  # each candidate played on the seed-5 scenarios, as a validation would
+        again = Validator(validating_env(WORLD, 6), 6, 5, WORLD.max_steps).run(CheckpointPolicy(str(path)))
+        assert (result.success_rate, result.average_steps) == (again.success_rate, again.average_steps)
+    (best_file, best), (last_file, last) = results
+    expected = last_file if (last.success_rate, -last.average_steps) > (best.success_rate, -best.average_steps) \
+        else best_file
+    assert chosen == expected
+    ship_policy(run, "tiny", tmp_path / "out", source=chosen)
+    observation = tiny_env(WORLD, 3).reset(seed=2)
+    assert torch.equal(load_policy(tmp_path / "out" / "tiny.pt").act(observation, deterministic=True),
+                       load_policy(chosen).act(observation, deterministic=True))
+    with pytest.raises(ValueError, match="validation_seed"):
+        select_policy(run, 6, seed=validated.validation_seed, env=validating_env(WORLD, 6))

@@ -127,9 +127,19 @@ def _curve(args: argparse.Namespace) -> int:
 
 
 def _ship(args: argparse.Namespace) -> int:
-    from piloc.train.ship import ship_policy
+    from piloc.train.ship import SELECTION_SEED, select_policy, ship_policy
 
-    for path in ship_policy(args.run_dir, args.name, args.out, best=not args.last):
+    source = None
+    seed = SELECTION_SEED if args.select_seed is None else args.select_seed
+    if args.select:
+        if args.last:
+            raise SystemExit("--select chooses between policy-best.pt and policy.pt itself; leave out --last")
+        source, results = select_policy(args.run_dir, args.select, seed)
+        for path, result in results:
+            print(f"{path.name}: SR {100 * result.success_rate:.2f}% / AS {result.average_steps:.2f} on "
+                  f"{args.select} train-split scenarios (seed {seed})")
+        print(f"chose {source.name}")
+    for path in ship_policy(args.run_dir, args.name, args.out, best=not args.last, source=source):
         print(f"wrote {path}")
     return 0
 
@@ -173,6 +183,12 @@ def add_commands(subparsers) -> None:
     ship.add_argument("--out", default=None, help="policies folder (default: the package's piloc/policies)")
     ship.add_argument("--last", action="store_true", help="ship policy.pt (the last update) instead of the best "
                                                           "by validation, policy-best.pt")
+    ship.add_argument("--select", type=int, default=0, metavar="N",
+                      help="play policy-best.pt and policy.pt on N train-split scenarios and ship the better "
+                           "(higher SR, then lower AS); default 0: ship policy-best.pt")
+    ship.add_argument("--select-seed", type=int, default=None,
+                      help="seed of --select's scenarios; must differ from the run's train.validation_seed "
+                           "(default 2000, piloc.train.ship.SELECTION_SEED)")
     ship.set_defaults(handler=_ship)
     curve = subparsers.add_parser("train-curve", help="plot a run's training curve (return, success, curriculum)")
     curve.add_argument("run_dir", help="run folder holding metrics.csv")
