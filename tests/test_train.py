@@ -52,6 +52,9 @@ def test_a_smoke_run_writes_config_metrics_checkpoint_and_tensorboard(tmp_path):
     assert checkpoint["update"] == 4
     assert {"model", "optimizer", "value_norm", "curriculum", "env", "rng"} <= set(checkpoint)
     assert not list(run.glob(".*.tmp")), "the atomic write leaves no temporary file"
+    from piloc.train.checkpoints import load_verified
+
+    assert load_verified(run / "policy.pt")["network"]["update"] == 4, "policy.pt records the update it was saved at"
     policy = load_policy(run / "policy.pt")
     observation = tiny_env(WORLD, 3).reset(seed=0)
     actions = policy.act(observation, deterministic=True)

@@ -4,7 +4,7 @@ defaults:
   - comm: range
   - rewards: paper
   - fallback: none
-  - model: egocentric-frontier-hint-bias
+  - model: egocentric-lean
   - eval: paper
 # A short name for run folders and tables.
 name: ippo

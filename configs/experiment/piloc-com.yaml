@@ -3,7 +3,7 @@ defaults:
   - comm: none
   - rewards: paper
   - fallback: none
-  - model: egocentric-frontier-hint-bias
+  - model: egocentric-lean
   - eval: paper
 # A short name for run folders and tables.
 name: piloc-com

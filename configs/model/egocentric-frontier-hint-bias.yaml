@@ -1,6 +1,7 @@
-# The default model: the hint-bias model (egocentric-hint-bias) whose actor views
-# also carry a frontier channel (known-free cells beside unknown ones, kept at full
-# strength in the coarse view's blocks). docs/how-to/train.md measures it.
+# The hint-bias model (egocentric-hint-bias) whose actor views also carry a frontier
+# channel (known-free cells beside unknown ones, kept at full strength in the coarse
+# view's blocks); the default on 2026-12-19 before egocentric-lean, its cheaper
+# network. docs/how-to/train.md measures it.
 # Which network: egocentric or paper.
 model: egocentric
 # Refuse moves into the agent's own known obstacles and off the grid.

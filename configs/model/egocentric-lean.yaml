@@ -1,7 +1,8 @@
-# The default model's inputs (egocentric-frontier-hint-bias) through a cheaper
+# The default model: the inputs of egocentric-frontier-hint-bias (the views with a
+# frontier channel, the plan hint as an input and a logit bias) through a cheaper
 # network: the local view's first convolution has stride 2 (21 -> 11 -> 6 -> 6
-# cells) and each view maps to 128 features, not 256. About 40% fewer FLOPs per
-# sample; docs/how-to/train.md measures it.
+# cells) and each view maps to 128 features, not 256. 5.96 MFLOP per agent-sample
+# forward against 9.75; docs/how-to/train.md measures it.
 # Which network: egocentric or paper.
 model: egocentric
 # Refuse moves into the agent's own known obstacles and off the grid.

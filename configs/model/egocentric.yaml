@@ -1,6 +1,7 @@
 # The egocentric actor-critic (piloc.train.egocentric): views centred on the agent,
-# any map size, masked moves. The base of the default, egocentric-frontier-hint-bias,
-# which adds the plan hint and the frontier channel; docs/how-to/train.md says why.
+# any map size, masked moves. The base of the default, egocentric-lean, which adds
+# the plan hint and the frontier channel in a cheaper network; docs/how-to/train.md
+# says why.
 # Which network: egocentric or paper.
 model: egocentric
 # Refuse moves into the agent's own known obstacles and off the grid.

@@ -109,9 +109,9 @@ train:
       - 32
       - 32
       local_strides:
+      - 2
+      - 2
       - 1
-      - 2
-      - 2
       coarse_block: 4
       coarse_window: 31
       coarse_channels:
@@ -122,7 +122,7 @@ train:
       - 2
       - 2
       - 2
-      features: 256
+      features: 128
       hidden: 256
       plan_hint: true
       plan_hint_bias: 2.0

@@ -191,7 +191,7 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         f"(model={default_model()}; docs/how-to/train.md).",
         "a method with several training seeds pools their episodes; 'training seeds: sd' is the standard "
         "deviation of SR (percentage points) and AS across the training seeds.",
-        "'trained for': agent-steps and wall minutes of training up to the saved policy (the best by validation), "
+        "'trained for': agent-steps and wall minutes of training up to the update the policy file was saved at, "
         "from the run's metrics; methods trained for different budgets are not a like-for-like comparison.",
         f"paper rows without a method here: {', '.join(missing)}." if missing else "",
         "our Frontier baseline is the nearest-frontier planner of piloc.eval.frontier (goal claims between agents "

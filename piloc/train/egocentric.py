@@ -1,4 +1,4 @@
-"""The egocentric actor-critic (``model=egocentric``, the default): views centred on the agent.
+"""The egocentric actor-critic (``model=egocentric`` and the models built on it): views centred on the agent.
 
 The paper's network (:mod:`piloc.train.network`) reads whole 60x60 maps in
 map coordinates, so the same corridor looks different at every position and
@@ -19,7 +19,10 @@ Each view goes through 3x3 convolutions (by default 16, 32, 32 channels;
 local strides 1, 2, 2: 21 -> 21 -> 11 -> 6 cells; coarse strides 2, 2, 2:
 31 -> 16 -> 8 -> 4 blocks), is flattened and mapped to ``features`` (256)
 units; the two are concatenated, then a ``hidden`` (256) layer and the
-output layer. About 0.6 M parameters each for the actor and the critic. Inputs never
+output layer. About 0.6 M parameters each for the actor and the critic.
+The default model, ``egocentric-lean``, is cheaper: local strides 2, 2, 1
+(21 -> 11 -> 6 -> 6 cells) and 128 features per view, 5.96 MFLOP per
+agent-sample forward (actor and critic) against 9.75. Inputs never
 depend on the map size, so a policy trained on 60x60 maps runs on 40x40 or
 80x80 maps (the coarse view then covers a smaller or larger share of the map).
 

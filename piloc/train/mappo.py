@@ -777,7 +777,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                     "value_norm": value_norm.state_dict(), "network": network_info,
                 }), checkpoint_path)
-                save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
+                # The update it was saved at, as policy-best.pt records it: what "trained for" reads.
+                save_verified(policy_file(model, dict(network_info, update=update)), run_dir / POLICY_NAME, "policy")
                 last_good = last_good_checkpoint(checkpoint_path, update)
             if bar is not None:
                 bar.update(1)

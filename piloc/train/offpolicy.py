@@ -248,7 +248,8 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                     "algo": cfg.algo, "model": model.state_dict(), "network": network_info,
                     "learner": learner.state_dict(), "replay": buffer.state_dict(),
                 }, checkpoint_path)
-                save_verified(policy_file(model, network_info), run_dir / POLICY_NAME, "policy")
+                # The update it was saved at, as policy-best.pt records it: what "trained for" reads.
+                save_verified(policy_file(model, dict(network_info, update=update)), run_dir / POLICY_NAME, "policy")
                 last_good = last_good_checkpoint(checkpoint_path, update)
             if bar is not None:
                 bar.update(1)
