@@ -10,7 +10,7 @@ from piloc.sim.config import WorldConfig
 from piloc.train import features as feat
 from piloc.train import view_kernels as views
 from piloc.train.config import EgocentricModelConfig, NetworkConfig
-from piloc.train.egocentric import EgocentricActorCritic, critic_scalars
+from piloc.train.egocentric import EgocentricActorCritic, HintBiasedNet, critic_scalars
 from piloc.train.mappo import sample_actions
 
 SMALL = EgocentricModelConfig(local_radius=6, local_channels=(8, 8), local_strides=(1, 2), coarse_window=9,
@@ -279,3 +279,23 @@ def test_the_shipped_policy_trained_on_60x60_maps_plays_other_map_sizes(size):
     result = subprocess.run([sys.executable, "-c", OTHER_MAP_SIZE.format(size=size)], capture_output=True,
                             text=True, timeout=600, env={"TI_SKIP_VERSION_CHECK": "ON", **os.environ})
     assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr
+
+
+def test_the_default_model_is_the_lean_network():
+    from omegaconf import OmegaConf
+
+    from piloc.config import load_config, train_config, world_config
+    from piloc.train.quality import model_label
+
+    config = load_config("piloc")
+    network = train_config(config).network
+    assert model_label(OmegaConf.structured(network)) == "egocentric-lean"
+    world = world_config(config)
+    lean = EgocentricActorCritic(world.window, world.pheromone_max, network)
+    for net in (lean.actor, lean.critic):
+        # 21 -> 11 -> 6 -> 6 cells: the first convolution strides 2, the last one 1.
+        assert [conv.stride for conv in net.local.convs] == [(2, 2), (2, 2), (1, 1)]
+        assert net.local.flat == 32 * 6 * 6
+        assert net.local.fc.out_features == net.coarse.fc.out_features == 128 and net.hidden.out_features == 256
+    # Everything the frontier model reads: the frontier channel and the hint, as an input and a logit bias.
+    assert lean.frontier and lean.uses_hint and isinstance(lean.actor, HintBiasedNet)
