@@ -36,6 +36,12 @@ def test_bench_quality_tabulates_a_trained_run_and_names_its_model(tmp_path, cap
     assert cells[5].startswith(f"{100 * max(validations):.1f}% / ")
     assert cells[4].split(":")[0].endswith("%"), "Frontier's SR on the same validation scenarios"
     assert cells[6].endswith(f"{int(rows[-1]['agent_steps']) / 1e6:.2f} M")
+    # A shipped policy file reads the metrics and config shipped beside it: the same row, under its name.
+    assert main(["ship-policy", str(run), "--name", "hint", "--out", str(tmp_path / "shipped")]) == 0
+    capsys.readouterr()
+    assert main(["bench", "quality", str(tmp_path / "shipped" / "hint.pt")]) == 0
+    shipped = [cell.strip() for cell in capsys.readouterr().out.strip().splitlines()[2].strip("|").split("|")]
+    assert shipped == ["hint", *cells[1:]]
 
 
 

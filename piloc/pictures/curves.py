@@ -7,11 +7,14 @@ from pathlib import Path
 
 
 def read_metrics(run_dir) -> dict[str, list[float]]:
-    """Columns of ``run_dir/metrics.csv`` as float lists (blank cells become NaN)."""
-    with open(Path(run_dir) / "metrics.csv", newline="") as handle:
+    """Columns of ``run_dir/metrics.csv`` (or of ``run_dir`` itself, a ``.csv`` file) as float lists
+    (blank cells become NaN)."""
+    path = Path(run_dir)
+    path = path if path.suffix == ".csv" else path / "metrics.csv"
+    with open(path, newline="") as handle:
         rows = list(csv.DictReader(handle))
     if not rows:
-        raise ValueError(f"{run_dir}/metrics.csv has no rows yet")
+        raise ValueError(f"{path} has no rows yet")
     return {key: [float(row[key]) if row[key] not in ("", None) else float("nan") for row in rows] for key in rows[0]}
 
 

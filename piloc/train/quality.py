@@ -44,14 +44,17 @@ def best_validation(metrics: dict) -> tuple[float, float, float]:
     return sr, steps, t / 60
 
 
-def frontier_on_validation(run_dir: Path) -> float:
-    """Frontier's SR on a run's validation scenarios (its experiment's world, the train split)."""
+def frontier_on_validation(config_path: Path) -> float:
+    """Frontier's SR on a run's validation scenarios (its experiment's world, the train split).
+
+    ``config_path``: the run's ``config.yaml`` (or a shipped policy's ``NAME.yaml``).
+    """
     from piloc.config import load_config
     from piloc.env.build import make_env
     from piloc.eval.policies import FrontierBaseline
     from piloc.train.validation import Validator
 
-    config = load_config(str(run_dir / "config.yaml"))
+    config = load_config(str(config_path))
     train = config.train
     env = make_env(config, int(train.validation_scenarios), split="train", autoreset=False)
     validator = Validator(env, int(train.validation_scenarios), int(train.validation_seed),
@@ -122,24 +125,39 @@ def model_label(network) -> str:
     return label
 
 
+def run_files(path) -> tuple[str, Path, Path]:
+    """(name, metrics CSV, config YAML) of a run folder (``metrics.csv``, ``config.yaml``) or of a
+    shipped policy file ``NAME.pt`` (``NAME-metrics.csv`` and ``NAME.yaml`` beside it)."""
+    path = Path(path)
+    if path.suffix == ".pt":
+        name, metrics, config = path.stem, path.with_name(f"{path.stem}-metrics.csv"), path.with_name(f"{path.stem}.yaml")
+        what = "a shipped policy file (NAME.pt with NAME-metrics.csv and NAME.yaml beside it)"
+    else:
+        name, metrics, config = path.name, path / "metrics.csv", path / "config.yaml"
+        what = "a run folder (metrics.csv and config.yaml)"
+    missing = [str(file) for file in (metrics, config) if not file.is_file()]
+    if missing:
+        raise FileNotFoundError(f"{path} is not {what}: {' and '.join(missing)} not found")
+    return name, metrics, config
+
+
 def quality_table(run_dirs) -> str:
-    """The markdown table of the module doc for ``run_dirs``."""
+    """The markdown table of the module doc for ``run_dirs`` (run folders or shipped ``NAME.pt`` files)."""
     frontier_cache: dict[str, float] = {}
     rows = []
-    for run_dir in map(Path, run_dirs):
-        if not (run_dir / "metrics.csv").is_file() or not (run_dir / "config.yaml").is_file():
-            raise FileNotFoundError(f"{run_dir} is not a run folder (no metrics.csv and config.yaml)")
-        metrics = read_metrics(run_dir)
+    for run_dir in run_dirs:
+        name, metrics_path, config_path = run_files(run_dir)
+        metrics = read_metrics(metrics_path)
         if "val_success_rate" not in metrics or all(v != v for v in metrics["val_success_rate"]):
             raise ValueError(f"{run_dir} has no validation rows (trained with train.validate_every=0?)")
-        saved = OmegaConf.load(run_dir / "config.yaml")
+        saved = OmegaConf.load(config_path)
         key = OmegaConf.to_yaml({k: saved[k] for k in ("world", "comm", "maps") if k in saved}) + \
             f"{saved.train.validation_scenarios}/{saved.train.validation_seed}"
         if key not in frontier_cache:
-            frontier_cache[key] = frontier_on_validation(run_dir)
+            frontier_cache[key] = frontier_on_validation(config_path)
         frontier = frontier_cache[key]
         sr, steps, minutes = best_validation(metrics)
-        rows.append([run_dir.name, model_label(saved.train.network), *(_cell(first_reaching(metrics, level))
+        rows.append([name, model_label(saved.train.network), *(_cell(first_reaching(metrics, level))
                                                                         for level in LEVELS),
                      f"{100 * frontier:.1f}%: {_cell(first_reaching(metrics, frontier))}",
                      f"{100 * sr:.1f}% / {steps:.1f} at {minutes:.1f} min",
@@ -152,7 +170,9 @@ def quality_table(run_dirs) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="piloc bench quality", description=__doc__.splitlines()[0])
-    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders (metrics.csv, config.yaml)")
+    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                        help="run folders (metrics.csv, config.yaml) or shipped policy files NAME.pt "
+                             "(NAME-metrics.csv, NAME.yaml beside them), e.g. piloc/policies/piloc-paper.pt")
     args = parser.parse_args(argv)
     print(quality_table(args.run_dirs))
     return 0
