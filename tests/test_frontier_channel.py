@@ -86,7 +86,9 @@ def test_the_frontier_channel_on_lived_in_observations_matches_the_reference():
 def test_the_frontier_model_reads_the_channel_and_its_policy_file_keeps_it(tmp_path):
     network = train_config(load_config("piloc", ["model=egocentric-frontier-hint-bias"])).network
     assert network.egocentric.frontier_channel and network.egocentric.plan_hint_bias == 2.0
-    assert train_config(load_config("piloc")).network == network, "the default experiment's model"
+    default = train_config(load_config("piloc")).network.egocentric
+    # The default (egocentric-lean) is this model's inputs through a cheaper network (test_egocentric.py).
+    assert default.frontier_channel and default.plan_hint and default.plan_hint_bias == network.egocentric.plan_hint_bias
     plain = train_config(load_config("piloc", ["model=egocentric"])).network.egocentric
     assert not plain.frontier_channel and not plain.plan_hint, "model=egocentric has neither"
     model = EgocentricActorCritic(11, 10.0, NetworkConfig(egocentric=replace(SMALL, frontier_channel=True)))
