@@ -107,6 +107,27 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
         return free, obstacle, stale
 
     @ti.func
+    def on_grid(top, left):
+        """The on-grid rows [r0, r1) and columns [c0, c1) of the block whose top-left cell is (top, left).
+
+        Most of a coarse window lies off the map (31 blocks of 4 cells span 124
+        cells around an agent on a 60-cell map): its blocks skip the cell loop.
+        """
+        r0, r1 = ti.max(top, 0), ti.min(top + block, n)
+        c0, c1 = ti.max(left, 0), ti.min(left + block, n)
+        return r0, ti.max(r1, r0), c0, ti.max(c1, c0)
+
+    @ti.func
+    def off_grid_cells(r0, r1, c0, c1) -> ti.f32:
+        """Cells of a block off the grid: they count as obstacles.
+
+        Added first, before the on-grid cells' obstacle flags: every term is a
+        whole number, so the float sum is exact in any order, and the other
+        channels still add their on-grid cells in row-major order.
+        """
+        return ti.cast(block * block - (r1 - r0) * (c1 - c0), ti.f32)
+
+    @ti.func
     def is_frontier(grid: ti.template(), base, row, col) -> ti.f32:
         """1.0 when the on-grid cell (row, col) is known free and an on-grid 4-neighbour is unknown."""
         found = 0.0
@@ -148,10 +169,11 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
             top = cells[k, 0] + block * (bi - half_w) - shift
             for bj in range(window):
                 left = cells[k, 1] + block * (bj - half_w) - shift
-                free, obstacle, stale, edge = 0.0, 0.0, 0.0, 0.0
-                for di, dj in ti.static(ti.ndrange(block, block)):
-                    row, col = top + di, left + dj
-                    if 0 <= row < n and 0 <= col < n:
+                r0, r1, c0, c1 = on_grid(top, left)
+                free, stale, edge = 0.0, 0.0, 0.0
+                obstacle = off_grid_cells(r0, r1, c0, c1)
+                for row in range(r0, r1):
+                    for col in range(c0, c1):
                         cell = row * n + col
                         f, o, s = planes(grid[base + cell], grid[base + nn + cell])
                         free += f
@@ -159,8 +181,6 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
                         stale += s
                         if ti.static(frontier):
                             edge = ti.max(edge, is_frontier(grid, base, row, col))
-                    else:
-                        obstacle += 1.0
                 out = ((k * window + bi) * window + bj) * coarse_channels
                 coarse[out + 0] = free * inv_block
                 coarse[out + 1] = obstacle * inv_block
@@ -197,10 +217,11 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
             top = cells[k, 0] + block * (bi - half_w) - shift
             for bj in range(window):
                 left = cells[k, 1] + block * (bj - half_w) - shift
-                free, obstacle, stale, occupied, scent = 0.0, 0.0, 0.0, 0.0, 0.0
-                for di, dj in ti.static(ti.ndrange(block, block)):
-                    row, col = top + di, left + dj
-                    if 0 <= row < n and 0 <= col < n:
+                r0, r1, c0, c1 = on_grid(top, left)
+                free, stale, occupied, scent = 0.0, 0.0, 0.0, 0.0
+                obstacle = off_grid_cells(r0, r1, c0, c1)
+                for row in range(r0, r1):
+                    for col in range(c0, c1):
                         cell = row * n + col
                         f, o, s = planes(state[base + cell], state[base + nn + cell])
                         free += f
@@ -208,8 +229,6 @@ def _build(n: int, radius: int, window: int, block: int, agents: int, pheromone_
                         stale += s
                         occupied += 1.0 if state[base + 2 * nn + cell] == 255 else 0.0
                         scent += ti.cast(state[base + 3 * nn + cell], ti.f32) * (1.0 / 255.0)
-                    else:
-                        obstacle += 1.0
                 out = ((k * window + bi) * window + bj) * 5
                 coarse[out + 0] = free * inv_block
                 coarse[out + 1] = obstacle * inv_block
