@@ -51,6 +51,8 @@ def test_a_smoke_run_writes_config_metrics_checkpoint_and_tensorboard(tmp_path):
     checkpoint = torch.load(run / "checkpoint.pt", weights_only=False)
     assert checkpoint["update"] == 4
     assert {"model", "optimizer", "value_norm", "curriculum", "env", "rng"} <= set(checkpoint)
+    assert [group["fused"] for group in checkpoint["optimizer"]["param_groups"]] == [True, True], \
+        "the actor's and the critic's Adam take the fused step (piloc/train/optim.py)"
     assert not list(run.glob(".*.tmp")), "the atomic write leaves no temporary file"
     from piloc.train.checkpoints import load_verified
 

@@ -74,6 +74,7 @@ from piloc.train.loop import (
     start_env,
 )
 from piloc.train.models import build_model, model_info
+from piloc.train.optim import adam, clip_grad_norm
 from piloc.train.policy import policy_file
 from piloc.train.validation import ModelPolicy, Validator
 
@@ -527,10 +528,10 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     autocast = autocast_for(precision, device.type)
     # GPU work is queued: the timers wait for it, so each share counts its own part.
     synchronize = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
-    optimizer = torch.optim.Adam([
+    optimizer = adam([
         {"params": model.actor.parameters(), "lr": cfg.lr},
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
-    ], eps=cfg.adam_eps)
+    ], lr=cfg.lr, eps=cfg.adam_eps)
     value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
@@ -692,8 +693,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                                                                   "entropy": entropy}, last_good)
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
-                    norm_actor = torch.nn.utils.clip_grad_norm_(model.actor.parameters(), cfg.max_grad_norm)
-                    norm_critic = torch.nn.utils.clip_grad_norm_(model.critic.parameters(), cfg.max_grad_norm)
+                    norm_actor = clip_grad_norm(model.actor.parameters(), cfg.max_grad_norm)
+                    norm_critic = clip_grad_norm(model.critic.parameters(), cfg.max_grad_norm)
                     _check_finite(update, f"epoch {epoch + 1} gradients",
                                   {"grad_norm_actor": norm_actor, "grad_norm_critic": norm_critic}, last_good)
                     optimizer.step()

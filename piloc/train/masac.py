@@ -36,6 +36,7 @@ from torch import nn
 
 from piloc.train.config import ConfigError, TrainConfig
 from piloc.train.egocentric import EgoNet, _flat, critic_scalars
+from piloc.train.optim import adam, clip_grad_norm
 from piloc.train.qmix import allowed_moves, update_targets
 from piloc.train.replay import Batch
 
@@ -87,9 +88,9 @@ class MasacLearner:
         self.critic = TwinCritic(model)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.masac.alpha_init), requires_grad=True)
-        self.actor_optimizer = torch.optim.Adam(model.actor.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, eps=cfg.adam_eps)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.masac.alpha_lr, eps=cfg.adam_eps)
+        self.actor_optimizer = adam(model.actor.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr, eps=cfg.adam_eps)
+        self.alpha_optimizer = adam([self.log_alpha], lr=cfg.masac.alpha_lr, eps=cfg.adam_eps)
         self.gradient_steps = 0
 
     @property
@@ -135,7 +136,7 @@ class MasacLearner:
             F.mse_loss(q2.gather(-1, taken).squeeze(-1), target)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
-        critic_norm = torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.offpolicy.max_grad_norm)
+        critic_norm = clip_grad_norm(self.critic.parameters(), self.cfg.offpolicy.max_grad_norm)
         self.critic_optimizer.step()
 
         probabilities, log_probs = self._policy(inputs)
@@ -146,7 +147,7 @@ class MasacLearner:
         actor_loss = inside.sum(dim=-1).mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
-        actor_norm = torch.nn.utils.clip_grad_norm_(self.model.actor.parameters(), self.cfg.offpolicy.max_grad_norm)
+        actor_norm = clip_grad_norm(self.model.actor.parameters(), self.cfg.offpolicy.max_grad_norm)
         self.actor_optimizer.step()
 
         entropy = -(probabilities * log_probs).masked_fill(~live, 0.0).sum(dim=-1).detach()    # [K, U]

@@ -31,6 +31,7 @@ from torch import nn
 
 from piloc.train.config import TrainConfig
 from piloc.train.egocentric import critic_scalars
+from piloc.train.optim import adam, clip_grad_norm
 from piloc.train.replay import Batch
 
 N_ACTIONS = 4
@@ -95,7 +96,7 @@ class QmixLearner:
         self.target_model = copy.deepcopy(model).requires_grad_(False)
         self.target_mixer = copy.deepcopy(self.mixer).requires_grad_(False)
         self.parameters = [*model.actor.parameters(), *self.mixer.parameters()]
-        self.optimizer = torch.optim.Adam(self.parameters, lr=cfg.lr, eps=cfg.adam_eps)
+        self.optimizer = adam(self.parameters, lr=cfg.lr, eps=cfg.adam_eps)
         self.gradient_steps = 0
 
     # ------------------------------------------------------------------ acting
@@ -143,7 +144,7 @@ class QmixLearner:
         loss = F.mse_loss(total, target)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.cfg.offpolicy.max_grad_norm)
+        norm = clip_grad_norm(self.parameters, self.cfg.offpolicy.max_grad_norm)
         self.optimizer.step()
         self.gradient_steps += 1
         self.update_targets()
