@@ -677,7 +677,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 order = torch.randperm(n_samples, generator=sampler)
                 for batch in order.tensor_split(cfg.minibatches):
                     batch = batch.to(device)
-                    inputs = {key: value[batch] for key, value in flat.items()}
+                    # index_select copies whole rows: about twice as fast as value[batch] here.
+                    inputs = {key: value.index_select(0, batch) for key, value in flat.items()}
                     with autocast():
                         logits, new_values = model.logits_of(inputs), model.value_of(inputs)
                     # Masked moves have probability 0: they add nothing to the entropy and
