@@ -81,6 +81,14 @@ def matmul_gflops(size: int = 2048, repeats: int = 5, dtype: torch.dtype = torch
     return 2 * size**3 / best / 1e9
 
 
+#: Side of the matmul whose rate the update is compared with (in the update's arithmetic).
+MATMUL_SIZE = 2048
+#: Side of the other arithmetic's matmul, reported for comparison only. Smaller, because
+#: without AVX-512 a 2048^2 bfloat16 product runs at 0.3 GFLOP/s (about a minute each):
+#: timing it took five of the benchmark's six minutes on the 2-core AMD EPYC.
+COMPARISON_MATMUL_SIZE = 512
+
+
 def _model_name(cfg: TrainConfig) -> str:
     """The network's name in the model config group (egocentric-frontier-hint-bias, egocentric, paper, ...)."""
     from omegaconf import OmegaConf
@@ -148,8 +156,9 @@ def run_benchmark(train_cfg: TrainConfig | None = None, world_cfg: WorldConfig |
         threads = torch.get_num_threads()
         torch.set_num_threads(cfg.torch_threads)
         try:
-            peaks = {"float32": matmul_gflops(device=cfg.device),
-                     "bfloat16": matmul_gflops(dtype=torch.bfloat16, device=cfg.device)}
+            peaks = {name: matmul_gflops(MATMUL_SIZE if name == precision else COMPARISON_MATMUL_SIZE, dtype=dtype,
+                                         device=cfg.device)
+                     for name, dtype in (("float32", torch.float32), ("bfloat16", torch.bfloat16))}
             env = mappo.default_env_factory(world, min(cfg.num_envs, 32))
             observation = {key: value.clone() for key, value in env.reset(seed=0).items()}
             for _ in range(world.max_steps // 4):  # a lived-in observation, not a blank one
@@ -300,13 +309,13 @@ def markdown_table(result: dict) -> str:
         ("network fwd+bwd FLOPs / agent-sample", f"{result['train_mflop_per_sample']:.2f} MFLOP", "", ""),
         ("rollout forward rate", f"{result['rollout_forward_gflops']:.1f} GFLOP/s", "", ""),
         ("update rate", f"{result['update_gflops']:.1f} GFLOP/s", "", ""),
-        (f"dense {precision} matmul rate (2048^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s", "", ""),
+        (f"dense {precision} matmul rate ({MATMUL_SIZE}^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s", "", ""),
         (f"update / {precision} matmul", f"{100 * result['update_vs_matmul']:.0f}%", ">= 35%",
          verdict(result["update_vs_matmul"] >= 0.35)),
     ]
     other = "bfloat16" if precision == "float32" else "float32"
     if f"matmul_gflops_{other}" in result:
-        rows.append((f"dense {other} matmul rate (for comparison)", f"{result[f'matmul_gflops_{other}']:.1f} GFLOP/s",
+        rows.append((f"dense {other} matmul rate ({COMPARISON_MATMUL_SIZE}^2, for comparison)", f"{result[f'matmul_gflops_{other}']:.1f} GFLOP/s",
                      "", ""))
     if result.get("validate_every"):
         rows.append(("one validation (train.validation_scenarios)", f"{result['validation_seconds']:.1f} s", "", ""))
