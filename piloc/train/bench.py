@@ -12,7 +12,8 @@ network on the dungeon train split for a few updates and reports, from one run:
   backward as the update runs it);
 * the FLOP rate the update achieves, beside a dense matmul's rate measured
   in the same process with the same threads, in the arithmetic the update
-  ran in (``train.precision``; float32 and bfloat16 are both reported);
+  ran in (``train.precision``; the other of float32 and bfloat16 is
+  reported too, from a smaller product);
 * what validation adds: one validation's seconds, and its share of training
   time at ``train.validate_every`` (the timed updates run without it).
 
