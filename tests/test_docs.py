@@ -162,3 +162,32 @@ def test_docs_figures_writes_every_file(tmp_path):
     table = (tmp_path / "headline-table.md").read_text()
     assert "--scenarios 2" in table and table.count("\n|") >= 10
     assert table.splitlines()[2] == "| method | SR | paper SR | AS | paper AS | trained for |"
+
+
+def markdown_tables_without_a_header_row(text: str) -> list[str]:
+    """The first line of every table in ``text`` not followed by a ``|---|`` row (outside code blocks)."""
+    lines, in_code, bad = text.split("\n"), False, []
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            in_code = not in_code
+        starts_table = line.startswith("|") and (i == 0 or not lines[i - 1].startswith("|"))
+        if not in_code and starts_table:
+            following = lines[i + 1] if i + 1 < len(lines) else ""
+            if not re.match(r"^\|\s*:?-", following):
+                bad.append(line)
+    return bad
+
+
+def test_the_table_check_finds_a_table_without_its_separator_row():
+    assert markdown_tables_without_a_header_row("| a | b |\n|---|---|\n| 1 | 2 |\n") == []
+    assert markdown_tables_without_a_header_row("text\n\n| a | b |\n| 1 | 2 |\n") == ["| a | b |"]
+    assert markdown_tables_without_a_header_row("```\n| a | b |\n```\n") == []
+
+
+def test_every_markdown_table_in_the_docs_renders_as_a_table():
+    """A table whose header is not followed by a |---| row renders as one paragraph of pipes."""
+    root = DOCS.parent
+    pages = [*DOCS.rglob("*.md"), root / "README.md", root / "piloc" / "policies" / "README.md"]
+    bad = {str(page.relative_to(root)): rows for page in pages
+           if (rows := markdown_tables_without_a_header_row(page.read_text(encoding="utf-8")))}
+    assert not bad, f"tables without a |---| row under their header: {bad}"
