@@ -310,14 +310,15 @@ def markdown_table(result: dict) -> str:
         ("network fwd+bwd FLOPs / agent-sample", f"{result['train_mflop_per_sample']:.2f} MFLOP", "", ""),
         ("rollout forward rate", f"{result['rollout_forward_gflops']:.1f} GFLOP/s", "", ""),
         ("update rate", f"{result['update_gflops']:.1f} GFLOP/s", "", ""),
-        (f"dense {precision} matmul rate ({MATMUL_SIZE}^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s", "", ""),
+        (f"dense {precision} matmul rate ({MATMUL_SIZE}^2, same threads)", f"{result['matmul_gflops']:.1f} GFLOP/s",
+         "", ""),
         (f"update / {precision} matmul", f"{100 * result['update_vs_matmul']:.0f}%", ">= 35%",
          verdict(result["update_vs_matmul"] >= 0.35)),
     ]
     other = "bfloat16" if precision == "float32" else "float32"
     if f"matmul_gflops_{other}" in result:
-        rows.append((f"dense {other} matmul rate ({COMPARISON_MATMUL_SIZE}^2, for comparison)", f"{result[f'matmul_gflops_{other}']:.1f} GFLOP/s",
-                     "", ""))
+        rows.append((f"dense {other} matmul rate ({COMPARISON_MATMUL_SIZE}^2, for comparison)",
+                     f"{result[f'matmul_gflops_{other}']:.1f} GFLOP/s", "", ""))
     if result.get("validate_every"):
         rows.append(("one validation (train.validation_scenarios)", f"{result['validation_seconds']:.1f} s", "", ""))
         rows.append((f"validation share at validate_every={result['validate_every']}",

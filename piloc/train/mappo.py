@@ -531,7 +531,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     optimizer = adam([
         {"params": model.actor.parameters(), "lr": cfg.lr},
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
-    ], lr=cfg.lr, eps=cfg.adam_eps)
+    ], eps=cfg.adam_eps)
     value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])

@@ -19,8 +19,8 @@ from collections.abc import Iterable
 import torch
 
 
-def adam(params, lr: float, eps: float) -> torch.optim.Adam:
-    """``torch.optim.Adam`` over ``params`` (tensors or parameter groups) with the fused kernel."""
+def adam(params, eps: float, lr: float = 1e-3) -> torch.optim.Adam:
+    """``torch.optim.Adam`` over ``params`` (tensors, or groups with their own ``lr``), with the fused kernel."""
     return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
 
 
