@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import re
 import sys
 import types
 from pathlib import Path
@@ -257,6 +258,16 @@ def test_eval_command_rejects_a_stray_positional(tmp_path):
     args = parser().parse_args(["eval", "piloc", "oops"])
     with pytest.raises(ValueError, match="key=value"):
         args.handler(args)
+
+
+@pytest.mark.parametrize("override, instead", [("world.n_targets=3", "eval.n_targets=N"),
+                                               ("world.n_agents=3", "--agents N"),
+                                               ("world.max_steps=99", "--max-steps N")])
+def test_eval_command_refuses_a_world_setting_the_protocol_replaces(override, instead):
+    args = parser().parse_args(["eval", "piloc", override, "--policy", "random", "--scenarios", "2"])
+    with pytest.raises(ValueError, match=re.escape(instead)) as error:
+        args.handler(args)
+    assert override in str(error.value) and "no effect" in str(error.value)
 
 
 def test_render_writes_the_same_episode_the_evaluation_played(config, results, tmp_path):

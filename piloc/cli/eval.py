@@ -35,12 +35,31 @@ def _policy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, help="agents per scenario (default: eval.n_agents, 2)")
 
 
+#: World settings the evaluation protocol replaces, and where to set them instead.
+PROTOCOL_SETTINGS = {
+    "world.n_agents": "eval.n_agents=N or --agents N",
+    "world.n_targets": "eval.n_targets=N",
+    "world.max_steps": "eval.max_steps=N or --max-steps N",
+}
+
+
+def reject_protocol_overrides(dotted: list[str]) -> None:
+    """Refuse ``world.*`` overrides that the protocol's ``eval.*`` values would silently replace."""
+    for item in dotted:
+        key = item.partition("=")[0].lstrip("+~")
+        if key in PROTOCOL_SETTINGS:
+            raise ValueError(f"{item!r} has no effect here: an evaluation plays the protocol's "
+                             f"{key.replace('world.', 'eval.')}, which replaces {key}; "
+                             f"give {PROTOCOL_SETTINGS[key]} instead")
+
+
 def _load(args, **overrides):
     from piloc.config import load_config
     from piloc.eval.config import eval_config
     from piloc.eval.policies import make_policy
 
     experiment, dotted = split_positionals(args.config)
+    reject_protocol_overrides(dotted)
     config = load_config(experiment, dotted)
     eval_cfg = eval_config(config, fallback=args.fallback, seed=args.seed, max_steps=args.max_steps,
                            n_agents=args.agents, **overrides)
