@@ -16,7 +16,8 @@ from piloc.train.policy import load_model
 REQUIRED = ["piloc", "piloc-paper", "ippo", "masac", "qmix", "piloc-ablation", "piloc-ablation-seed2",
             "piloc-ablation-seed3", "piloc-ph", "piloc-com", "piloc-com-ph", "piloc-3agents", "piloc-4agents",
             "piloc-5agents"]
-SHIPPED = [stem for stem in shipped.all_stems() if (POLICY_DIR / f"{stem}.pt").is_file()]
+#: Every policy file in the folder: the tables' files and any other shipped beside them.
+SHIPPED = sorted(path.stem for path in POLICY_DIR.glob("*.pt"))
 
 
 def test_every_row_of_the_papers_tables_has_a_shipped_policy():

@@ -257,3 +257,20 @@ def test_taichi_and_ray_are_never_in_one_process():
     assert result.returncode != 0
     assert "cannot start Taichi here: Taichi kernels crash (segmentation fault) in a process that has started" \
         in result.stderr
+
+
+def test_presets_train_for_the_budgets_the_shipped_files_record():
+    import yaml
+    from omegaconf import OmegaConf
+
+    from piloc.studies.common import POLICY_DIR
+
+    budget_keys = ("train.total_env_steps", "train.time_limit_minutes", "train.seed", "world.n_agents",
+                   "train.network.model")
+    for preset in sweeps.PRESETS:
+        for trial in sweeps.preset_trials(preset, []):
+            recorded = OmegaConf.load(POLICY_DIR / f"{trial.name}.yaml")
+            for override in trial.overrides:
+                key, _, value = override.partition("=")
+                if key in budget_keys:
+                    assert OmegaConf.select(recorded, key) == yaml.safe_load(value), (trial.name, override)

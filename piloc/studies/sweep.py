@@ -57,6 +57,7 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 # The budgets piloc/policies/README.md gives for the shipped files.
 _COMMON = ("train.total_env_steps=200000", "train.time_limit_minutes=20", "train.torch_threads=1")
 _HEADLINE = ("train.time_limit_minutes=60", "train.total_env_steps=100000000")
+_ABLATION = ("train.time_limit_minutes=20", "train.total_env_steps=100000000", "train.torch_threads=1")
 #: Presets: the training runs behind each of the paper's tables, named as
 #: :mod:`piloc.studies.shipped` expects, with the budgets the shipped files had.
 PRESETS: dict[str, list[tuple[str, str, tuple[str, ...]]]] = {
@@ -70,16 +71,16 @@ PRESETS: dict[str, list[tuple[str, str, tuple[str, ...]]]] = {
         ("qmix", "piloc", ("algo=qmix", "train.seed=1", *_COMMON)),
     ],
     "ablation": [
-        ("piloc-com-ph", "piloc-com-ph", ("train.seed=1", *_COMMON)),
-        ("piloc-ph", "piloc-ph", ("train.seed=1", *_COMMON)),
-        ("piloc-com", "piloc-com", ("train.seed=1", *_COMMON)),
-        ("piloc-ablation", "piloc", ("train.seed=1", *_COMMON)),
-        ("piloc-ablation-seed2", "piloc", ("train.seed=2", *_COMMON)),
-        ("piloc-ablation-seed3", "piloc", ("train.seed=3", *_COMMON)),
+        ("piloc-com-ph", "piloc-com-ph", ("train.seed=1", *_ABLATION)),
+        ("piloc-ph", "piloc-ph", ("train.seed=1", *_ABLATION)),
+        ("piloc-com", "piloc-com", ("train.seed=1", *_ABLATION)),
+        ("piloc-ablation", "piloc", ("train.seed=1", *_ABLATION)),
+        ("piloc-ablation-seed2", "piloc", ("train.seed=2", *_ABLATION)),
+        ("piloc-ablation-seed3", "piloc", ("train.seed=3", *_ABLATION)),
     ],
     "scalability": [
         (f"piloc-{n}agents", "piloc", (f"world.n_agents={n}", "train.seed=1",
-                                       f"train.total_env_steps={-(-400000 // (2 * n))}", *_COMMON[1:]))
+                                       f"train.total_env_steps={-(-400000 // n)}", *_COMMON[1:]))
         for n in (3, 4, 5)
     ],
 }
