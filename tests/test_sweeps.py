@@ -265,12 +265,14 @@ def test_presets_train_for_the_budgets_the_shipped_files_record():
 
     from piloc.studies.common import POLICY_DIR
 
-    budget_keys = ("train.total_env_steps", "train.time_limit_minutes", "train.seed", "world.n_agents",
-                   "train.network.model")
+    # override key -> where the shipped file's resolved config records it (a model group sets train.network.model)
+    recorded_at = {key: key for key in ("train.total_env_steps", "train.time_limit_minutes", "train.seed",
+                                        "world.n_agents")}
+    recorded_at["model"] = "train.network.model"
     for preset in sweeps.PRESETS:
         for trial in sweeps.preset_trials(preset, []):
             recorded = OmegaConf.load(POLICY_DIR / f"{trial.name}.yaml")
             for override in trial.overrides:
                 key, _, value = override.partition("=")
-                if key in budget_keys:
-                    assert OmegaConf.select(recorded, key) == yaml.safe_load(value), (trial.name, override)
+                if key in recorded_at:
+                    assert OmegaConf.select(recorded, recorded_at[key]) == yaml.safe_load(value), (trial.name, override)
