@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import re
 import sys
 
 import pytest
@@ -79,6 +80,32 @@ def test_the_comparison_lists_the_shipped_methods_by_default(tmp_path):
 def test_comparison_rejects_a_missing_checkpoint(tmp_path):
     with pytest.raises(FileNotFoundError, match="PILOC"):
         piloc("comparison", *TINY, "--checkpoint", f"PILOC={tmp_path / 'nope.pt'}")
+
+
+@pytest.mark.parametrize("experiment, override, instead", [
+    ("comparison", "world.n_targets=3", "eval.n_targets=N"),
+    ("comparison", "world.max_steps=99", "--max-steps N"),
+    ("comparison", "eval.scenarios=9", "--scenarios N"),
+    ("comparison", "eval.seed=4", "--first-seed S"),
+    ("ablation", "eval.fallback=none", "cannot be changed"),
+    ("scalability", "world.n_agents=3", "this experiment varies it itself"),
+    ("scalability", "eval.n_agents=3", "cannot be changed"),
+])
+def test_an_experiment_refuses_an_override_its_runs_would_replace(tmp_path, experiment, override, instead):
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=re.escape(instead)) as error:
+        piloc(experiment, *TINY, "--checkpoint-dir", str(tmp_path), "--out", str(out), override)
+    assert override in str(error.value) and "no effect" in str(error.value)
+    assert not out.exists(), "refused before any run"
+
+
+def test_an_experiment_keeps_an_eval_override_no_run_replaces(tmp_path):
+    out = tmp_path / "comparison"
+    assert piloc("comparison", *TINY, "--no-shipped", "--backend", "serial", "--out", str(out),
+                 "eval.n_targets=2") == 0
+    frontier = json.loads((out / "results.json").read_text())["rows"][0]
+    assert frontier["labels"] == {"method": "Frontier"}
+    assert frontier["metrics"]["ANTO"]["value"] <= 2.0, "two targets per scenario, as asked"
 
 
 def test_ablation_says_not_trained_instead_of_inventing_numbers(tmp_path):

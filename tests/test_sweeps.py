@@ -267,7 +267,7 @@ def test_presets_train_for_the_budgets_the_shipped_files_record():
 
     # override key -> where the shipped file's resolved config records it (a model group sets train.network.model)
     recorded_at = {key: key for key in ("train.total_env_steps", "train.time_limit_minutes", "train.seed",
-                                        "world.n_agents")}
+                                        "train.torch_threads", "world.n_agents")}
     recorded_at["model"] = "train.network.model"
     for preset in sweeps.PRESETS:
         for trial in sweeps.preset_trials(preset, []):

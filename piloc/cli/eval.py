@@ -35,7 +35,7 @@ def _policy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, help="agents per scenario (default: eval.n_agents, 2)")
 
 
-#: World settings the evaluation protocol replaces, and where to set them instead.
+#: What sets each world value an evaluation replaces (``piloc eval`` and ``piloc render``).
 PROTOCOL_SETTINGS = {
     "world.n_agents": "eval.n_agents=N or --agents N",
     "world.n_targets": "eval.n_targets=N",
@@ -45,12 +45,12 @@ PROTOCOL_SETTINGS = {
 
 def reject_protocol_overrides(dotted: list[str]) -> None:
     """Refuse ``world.*`` overrides that the protocol's ``eval.*`` values would silently replace."""
-    for item in dotted:
-        key = item.partition("=")[0].lstrip("+~")
-        if key in PROTOCOL_SETTINGS:
-            raise ValueError(f"{item!r} has no effect here: an evaluation plays the protocol's "
-                             f"{key.replace('world.', 'eval.')}, which replaces {key}; "
-                             f"give {PROTOCOL_SETTINGS[key]} instead")
+    from piloc.eval.config import refuse_replaced_overrides
+
+    refuse_replaced_overrides(dotted, {
+        key: f"an evaluation plays the protocol's {key.replace('world.', 'eval.')}, which replaces {key}; "
+             f"give {instead} instead"
+        for key, instead in PROTOCOL_SETTINGS.items()})
 
 
 def _load(args, **overrides):

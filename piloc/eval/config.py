@@ -122,6 +122,27 @@ def eval_config(config=None, **overrides) -> EvalConfig:
     return validate_params(EvalConfig, values, "eval").validate()
 
 
+#: The world settings an evaluation replaces with its own (EvalConfig's docstring), by the eval key that does.
+REPLACED_WORLD_SETTINGS = {"world.n_agents": "n_agents", "world.n_targets": "n_targets",
+                           "world.max_steps": "max_steps"}
+
+
+def refuse_replaced_overrides(dotted: list[str], replaced: dict[str, str]) -> None:
+    """Refuse ``key=value`` overrides that a command would silently replace with values of its own.
+
+    Args:
+        dotted: the overrides as given on the command line (``+key=``/``~key`` forms too).
+        replaced: key -> why it has no effect and what to give instead, e.g.
+            ``{"world.max_steps": "the protocol's eval.max_steps replaces it; give --max-steps N instead"}``.
+    Raises:
+        ValueError naming the override, the reason and the setting to use.
+    """
+    for item in dotted:
+        key = item.partition("=")[0].lstrip("+~")
+        if key in replaced:
+            raise ValueError(f"{item!r} has no effect here: {replaced[key]}")
+
+
 def field_names() -> list[str]:
     return [f.name for f in fields(EvalConfig)]
 

@@ -14,6 +14,7 @@ world:
   max_steps: 250
   history_length: 10
   pheromone_observation: true
+  backend: cpu
 maps:
   source: dungeon
   train_split: train
@@ -58,16 +59,16 @@ fallback:
   name: none
   params: {}
 train:
-  total_env_steps: 200000
-  time_limit_minutes: 20.0
+  total_env_steps: 100000000
+  time_limit_minutes: 60.0
   num_envs: 64
   rollout_length: 32
   lr: 0.0005
   critic_lr: 0.0005
   adam_eps: 1.0e-05
   anneal_lr: false
-  epochs: 2
-  minibatches: 8
+  epochs: 1
+  minibatches: 16
   max_grad_norm: 0.5
   gamma: 0.99
   gae_lambda: 0.95
@@ -123,8 +124,35 @@ train:
       - 2
       features: 256
       hidden: 256
+      plan_hint: false
+      plan_hint_bias: 0.0
+      frontier_channel: false
+  algo: mappo
+  offpolicy:
+    replay_capacity: 1024
+    batch_size: 256
+    gradient_steps: 16
+    learning_starts: 64
+    n_step: 1
+    target_update: polyak
+    tau: 0.005
+    target_update_every: 200
+    max_grad_norm: 10.0
+  qmix:
+    mixing_embed: 32
+    state_block: 4
+    epsilon_start: 1.0
+    epsilon_end: 0.05
+    epsilon_env_steps: 100000
+    double_q: true
+  masac:
+    alpha_init: 0.1
+    autotune_alpha: true
+    target_entropy_ratio: 0.5
+    alpha_lr: 0.0003
   seed: 1
   precision: auto
+  device: cpu
   validate_every: 40
   validation_scenarios: 128
   validation_seed: 1000
@@ -145,6 +173,7 @@ eval:
   bootstrap_samples: 2000
   bootstrap_seed: 0
   deterministic: false
+  device: cpu
   threads: null
 plugins:
   comm:

@@ -13,6 +13,8 @@ from piloc.studies.grid import BACKENDS, EvalJob, run_grid
 POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
 #: Seeds per configuration by default, full and --quick.
 DEFAULT_SEEDS, QUICK_SEEDS = 3, 1
+#: The command-line flag that sets each evaluation value a plan gives every run.
+PLAN_FLAGS = {"scenarios": "--scenarios N", "max_steps": "--max-steps N", "seed": "--seeds K or --first-seed S"}
 
 
 @dataclass
@@ -37,11 +39,30 @@ class Plan:
     def jobs(self, key: str, labels: dict, **job) -> list[EvalJob]:
         """One job per seed of a configuration; ``job`` holds EvalJob fields, ``eval`` extra EvalConfig values."""
         extra = job.pop("eval", {})
+        self.refuse_replaced(self.eval(0, **extra))
         job.setdefault("experiment", self.experiment)
         job["overrides"] = list(self.overrides) + list(job.get("overrides", []))
         return [EvalJob(key=f"{key}-s{seed}", labels=dict(labels, seed=seed), eval=self.eval(seed, **extra),
                         out_dir=str(self.out_dir / "runs" / f"{key}-s{seed}"), **job)
                 for seed in self.seeds]
+
+    def refuse_replaced(self, values: dict) -> None:
+        """Refuse the user's overrides that these evaluation ``values`` (an EvalConfig dict) would replace.
+
+        A run's evaluation settings replace the same ``eval.*`` keys of the
+        config, and ``eval.n_agents`` / ``n_targets`` / ``max_steps`` replace
+        the ``world.*`` ones, so such an override would silently do nothing.
+        """
+        from piloc.eval.config import REPLACED_WORLD_SETTINGS, refuse_replaced_overrides
+
+        replaced = {f"eval.{key}": f"the experiment sets eval.{key} for each run; "
+                                   + (f"give {PLAN_FLAGS[key]} instead" if key in PLAN_FLAGS else "it cannot be changed here")
+                    for key in values}
+        for world_key, eval_key in REPLACED_WORLD_SETTINGS.items():
+            how = f"give {PLAN_FLAGS[eval_key]} instead" if eval_key in PLAN_FLAGS else (
+                "this experiment varies it itself" if f"eval.{eval_key}" in replaced else f"give eval.{eval_key}=N instead")
+            replaced[world_key] = f"each run plays eval.{eval_key}, which replaces {world_key}; {how}"
+        refuse_replaced_overrides(self.overrides, replaced)
 
     def run(self, jobs: list[EvalJob], log=print):
         started = time.perf_counter()

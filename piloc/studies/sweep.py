@@ -56,7 +56,8 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 # The budgets piloc/policies/README.md gives for the shipped files.
 _COMMON = ("train.total_env_steps=200000", "train.time_limit_minutes=20", "train.torch_threads=1")
-_HEADLINE = ("train.time_limit_minutes=60", "train.total_env_steps=100000000")
+#: Table 1's PILOC seeds, paper model and IPPO: an hour each, three runs side by side, one thread each.
+_HEADLINE = ("train.time_limit_minutes=60", "train.total_env_steps=100000000", "train.torch_threads=1")
 _ABLATION = ("train.time_limit_minutes=20", "train.total_env_steps=100000000", "train.torch_threads=1")
 #: Presets: the training runs behind each of the paper's tables, named as
 #: :mod:`piloc.studies.shipped` expects, with the budgets the shipped files had.
@@ -65,8 +66,8 @@ PRESETS: dict[str, list[tuple[str, str, tuple[str, ...]]]] = {
         ("piloc", "piloc", ("train.seed=1", *_HEADLINE)),
         ("piloc-seed2", "piloc", ("train.seed=2", *_HEADLINE)),
         ("piloc-seed3", "piloc", ("train.seed=3", *_HEADLINE)),
-        ("piloc-paper", "piloc", ("model=paper", "train.seed=1", *_COMMON)),
-        ("ippo", "ippo", ("train.seed=1", *_COMMON)),
+        ("piloc-paper", "piloc", ("model=paper", "train.seed=1", *_HEADLINE)),
+        ("ippo", "ippo", ("train.seed=1", *_HEADLINE)),
         ("masac", "piloc", ("algo=masac", "train.seed=1", *_COMMON)),
         ("qmix", "piloc", ("algo=qmix", "train.seed=1", *_COMMON)),
     ],
