@@ -55,12 +55,15 @@ class Plan:
         """
         from piloc.eval.config import REPLACED_WORLD_SETTINGS, refuse_replaced_overrides
 
+        def instead(key: str, otherwise: str) -> str:
+            return f"give {PLAN_FLAGS[key]} instead" if key in PLAN_FLAGS else otherwise
+
         replaced = {f"eval.{key}": f"the experiment sets eval.{key} for each run; "
-                                   + (f"give {PLAN_FLAGS[key]} instead" if key in PLAN_FLAGS else "it cannot be changed here")
+                                   + instead(key, "it cannot be changed here")
                     for key in values}
         for world_key, eval_key in REPLACED_WORLD_SETTINGS.items():
-            how = f"give {PLAN_FLAGS[eval_key]} instead" if eval_key in PLAN_FLAGS else (
-                "this experiment varies it itself" if f"eval.{eval_key}" in replaced else f"give eval.{eval_key}=N instead")
+            own = f"eval.{eval_key}" in replaced
+            how = instead(eval_key, "this experiment varies it itself" if own else f"give eval.{eval_key}=N instead")
             replaced[world_key] = f"each run plays eval.{eval_key}, which replaces {world_key}; {how}"
         refuse_replaced_overrides(self.overrides, replaced)
 

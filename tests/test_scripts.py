@@ -1,0 +1,54 @@
+"""The analysis scripts in scripts/ measure what they say."""
+
+import importlib.util
+import pathlib
+
+import pytest
+import torch
+
+from piloc.config import load_config
+from piloc.env.build import make_env
+from piloc.eval.config import draw_scenarios
+from piloc.eval.policies import FrontierBaseline
+
+SCRIPTS = pathlib.Path(__file__).resolve().parent.parent / "scripts"
+OVERRIDES = ["world.max_steps=40"]
+
+
+def load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def episode_returns(scenarios: int, seed: int) -> tuple[float, int]:
+    """Frontier's summed per-agent episode returns and agent-steps, as the environment itself books them."""
+    env = make_env(load_config("piloc", OVERRIDES), scenarios, split="train", autoreset=False)
+    map_ids, env_seeds = draw_scenarios(seed, scenarios, env.sim.n_maps)
+    policy = FrontierBaseline()
+    observation = env.reset(seed=[int(s) for s in env_seeds], map_ids=map_ids)
+    policy.reset(env, torch.ones(scenarios, dtype=torch.uint8))
+    total, agent_steps, running = 0.0, 0, torch.ones(scenarios, dtype=torch.bool)
+    while bool(running.any()):
+        observation, _, terminated, truncated, info = env.step(policy.act(observation, env))
+        final = info.get("final")
+        if final is not None:
+            for slot, b in enumerate(final["env_ids"].tolist()):
+                if running[b]:
+                    total += float(final["episode_return"][slot].sum())
+                    agent_steps += int(final["episode_length"][slot]) * env.n_agents
+        running &= ~(terminated | truncated)
+    return total, agent_steps
+
+
+def test_phase_rewards_split_the_episodes_rewards_by_targets_found():
+    script = load_script("phase_rewards")
+    groups = script.phase_rewards(FrontierBaseline(), "piloc", OVERRIDES, scenarios=6, seed=3, split="train",
+                                  gamma=0.99)
+    total, agent_steps = episode_returns(6, 3)
+    assert sum(group["agent_steps"] for group in groups.values()) == agent_steps, "each agent-step once, none after"
+    assert sum(group["reward"] * group["agent_steps"] for group in groups.values()) == pytest.approx(total, rel=1e-5)
+    assert list(groups) == sorted(groups) and min(groups) == 0
+    # Frontier finds targets within 40 steps, so episodes reach later phases.
+    assert max(groups) >= 1
