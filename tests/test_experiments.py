@@ -99,6 +99,13 @@ def test_an_experiment_refuses_an_override_its_runs_would_replace(tmp_path, expe
     assert not out.exists(), "refused before any run"
 
 
+@pytest.mark.parametrize("override", ["world.comm_range=3", "comm=global"])
+def test_the_comm_sweep_refuses_an_override_of_what_it_sweeps(tmp_path, override):
+    with pytest.raises(ValueError, match=re.escape(f"sets {override.partition('=')[0]} for each of its runs")):
+        piloc("comm-sweep", *TINY, "--out", str(tmp_path / "out"), override)
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_experiment_keeps_an_eval_override_no_run_replaces(tmp_path):
     out = tmp_path / "comparison"
     assert piloc("comparison", *TINY, "--no-shipped", "--backend", "serial", "--out", str(out),

@@ -39,19 +39,22 @@ class Plan:
     def jobs(self, key: str, labels: dict, **job) -> list[EvalJob]:
         """One job per seed of a configuration; ``job`` holds EvalJob fields, ``eval`` extra EvalConfig values."""
         extra = job.pop("eval", {})
-        self.refuse_replaced(self.eval(0, **extra))
+        self.refuse_replaced(self.eval(0, **extra), job.get("overrides", []))
         job.setdefault("experiment", self.experiment)
         job["overrides"] = list(self.overrides) + list(job.get("overrides", []))
         return [EvalJob(key=f"{key}-s{seed}", labels=dict(labels, seed=seed), eval=self.eval(seed, **extra),
                         out_dir=str(self.out_dir / "runs" / f"{key}-s{seed}"), **job)
                 for seed in self.seeds]
 
-    def refuse_replaced(self, values: dict) -> None:
-        """Refuse the user's overrides that these evaluation ``values`` (an EvalConfig dict) would replace.
+    def refuse_replaced(self, values: dict, own_overrides=()) -> None:
+        """Refuse the user's overrides that a configuration's runs would replace.
 
-        A run's evaluation settings replace the same ``eval.*`` keys of the
-        config, and ``eval.n_agents`` / ``n_targets`` / ``max_steps`` replace
-        the ``world.*`` ones, so such an override would silently do nothing.
+        A run's evaluation settings ``values`` (an EvalConfig dict) replace the
+        same ``eval.*`` keys of the config, ``eval.n_agents`` / ``n_targets`` /
+        ``max_steps`` replace the ``world.*`` ones, and the experiment's own
+        overrides of the configuration (``own_overrides``, applied after the
+        user's) replace the same keys, so such an override would silently do
+        nothing.
         """
         from piloc.eval.config import REPLACED_WORLD_SETTINGS, refuse_replaced_overrides
 
@@ -65,6 +68,9 @@ class Plan:
             own = f"eval.{eval_key}" in replaced
             how = instead(eval_key, "this experiment varies it itself" if own else f"give eval.{eval_key}=N instead")
             replaced[world_key] = f"each run plays eval.{eval_key}, which replaces {world_key}; {how}"
+        for override in own_overrides:
+            key = override.partition("=")[0].lstrip("+~")
+            replaced[key] = f"the experiment sets {key} for each of its runs; it cannot be changed here"
         refuse_replaced_overrides(self.overrides, replaced)
 
     def run(self, jobs: list[EvalJob], log=print):
