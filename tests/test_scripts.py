@@ -52,3 +52,18 @@ def test_phase_rewards_split_the_episodes_rewards_by_targets_found():
     assert list(groups) == sorted(groups) and min(groups) == 0
     # Frontier finds targets within 40 steps, so episodes reach later phases.
     assert max(groups) >= 1
+
+
+def test_conv_variants_compute_the_models_own_convolutions():
+    from piloc.train.egocentric import ViewEncoder
+
+    script = load_script("conv_variants")
+    torch.manual_seed(0)
+    actor, critic = (ViewEncoder(6, 21, (16, 32, 32), (2, 2, 1), 128) for _ in range(2))
+    view, other = torch.rand(5, 21, 21, 6), torch.rand(5, 21, 21, 6)
+    with torch.no_grad():
+        reference = script.conv_stack(actor.convs, view.permute(0, 3, 1, 2))                 # [5, 32, 6, 6]
+        torch.testing.assert_close(script.im2col_stack(actor.convs, view), reference.permute(0, 2, 3, 1))
+        both = script.grouped_stack(actor.convs, critic.convs, torch.cat([view, other], dim=3).permute(0, 3, 1, 2))
+        torch.testing.assert_close(both[:, :32], reference)
+        torch.testing.assert_close(both[:, 32:], script.conv_stack(critic.convs, other.permute(0, 3, 1, 2)))
