@@ -35,22 +35,20 @@ def _policy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, help="agents per scenario (default: eval.n_agents, 2)")
 
 
-#: What sets each world value an evaluation replaces (``piloc eval`` and ``piloc render``).
-PROTOCOL_SETTINGS = {
-    "world.n_agents": "eval.n_agents=N or --agents N",
-    "world.n_targets": "eval.n_targets=N",
-    "world.max_steps": "eval.max_steps=N or --max-steps N",
-}
+#: The flags of ``piloc eval`` and ``piloc render`` that also set an eval value.
+EVAL_FLAGS = {"n_agents": "--agents N", "max_steps": "--max-steps N"}
 
 
 def reject_protocol_overrides(dotted: list[str]) -> None:
     """Refuse ``world.*`` overrides that the protocol's ``eval.*`` values would silently replace."""
-    from piloc.eval.config import refuse_replaced_overrides
+    from piloc.eval.config import REPLACED_WORLD_SETTINGS, refuse_replaced_overrides
 
-    refuse_replaced_overrides(dotted, {
-        key: f"an evaluation plays the protocol's {key.replace('world.', 'eval.')}, which replaces {key}; "
-             f"give {instead} instead"
-        for key, instead in PROTOCOL_SETTINGS.items()})
+    reasons = {}
+    for key, eval_key in REPLACED_WORLD_SETTINGS.items():
+        instead = f"eval.{eval_key}=N" + (f" or {EVAL_FLAGS[eval_key]}" if eval_key in EVAL_FLAGS else "")
+        reasons[key] = (f"an evaluation plays the protocol's eval.{eval_key}, which replaces {key}; "
+                        f"give {instead} instead")
+    refuse_replaced_overrides(dotted, reasons)
 
 
 def _load(args, **overrides):

@@ -127,6 +127,11 @@ REPLACED_WORLD_SETTINGS = {"world.n_agents": "n_agents", "world.n_targets": "n_t
                            "world.max_steps": "max_steps"}
 
 
+def override_key(item: str) -> str:
+    """The dotted key of a command-line override: ``"+world.n_targets=3"`` -> ``"world.n_targets"``."""
+    return item.partition("=")[0].lstrip("+~")
+
+
 def refuse_replaced_overrides(dotted: list[str], replaced: dict[str, str]) -> None:
     """Refuse ``key=value`` overrides that a command would silently replace with values of its own.
 
@@ -138,7 +143,7 @@ def refuse_replaced_overrides(dotted: list[str], replaced: dict[str, str]) -> No
         ValueError naming the override, the reason and the setting to use.
     """
     for item in dotted:
-        key = item.partition("=")[0].lstrip("+~")
+        key = override_key(item)
         if key in replaced:
             raise ValueError(f"{item!r} has no effect here: {replaced[key]}")
 

@@ -56,7 +56,11 @@ class Plan:
         user's) replace the same keys, so such an override would silently do
         nothing.
         """
-        from piloc.eval.config import REPLACED_WORLD_SETTINGS, refuse_replaced_overrides
+        from piloc.eval.config import (
+            REPLACED_WORLD_SETTINGS,
+            override_key,
+            refuse_replaced_overrides,
+        )
 
         def instead(key: str, otherwise: str) -> str:
             return f"give {PLAN_FLAGS[key]} instead" if key in PLAN_FLAGS else otherwise
@@ -68,8 +72,7 @@ class Plan:
             own = f"eval.{eval_key}" in replaced
             how = instead(eval_key, "this experiment varies it itself" if own else f"give eval.{eval_key}=N instead")
             replaced[world_key] = f"each run plays eval.{eval_key}, which replaces {world_key}; {how}"
-        for override in own_overrides:
-            key = override.partition("=")[0].lstrip("+~")
+        for key in map(override_key, own_overrides):
             replaced[key] = f"the experiment sets {key} for each of its runs; it cannot be changed here"
         refuse_replaced_overrides(self.overrides, replaced)
 
