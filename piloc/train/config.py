@@ -313,6 +313,17 @@ class TrainConfig:
     #: limit reaches 260; here the last limit also gets its M episodes).
     stop_at_curriculum_end: bool = False
 
+    # ------------------------------------------------------------ failure replay (piloc.train.failure_replay)
+    #: Chance that an episode start replays a failed scenario, when one waits: once the
+    #: episode limit is the curriculum's last (or without a curriculum), a training
+    #: episode that ends with targets still to find is kept and played again (same
+    #: map, starts and target walks). 0 turns replay off.
+    failure_replay: float = field(default=0.0, metadata=allowed(0.0, 1.0))
+    #: Replays of one failed scenario at most (it leaves earlier once the team solves it).
+    failure_replay_times: int = field(default=3, metadata=allowed(1))
+    #: Failed scenarios kept waiting; the oldest goes when a new one arrives at a full store.
+    failure_replay_capacity: int = field(default=256, metadata=allowed(1))
+
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
@@ -374,6 +385,9 @@ class TrainConfig:
         if self.algo != "mappo" and self.device != "cpu":
             raise ConfigError(f"train.device={self.device} is for algo=mappo; algo={self.algo} keeps its networks "
                               "and replay buffer on the CPU in this version (use train.device=cpu)")
+        if self.algo != "mappo" and self.failure_replay:
+            raise ConfigError(f"train.failure_replay={self.failure_replay} is for algo=mappo; algo={self.algo} "
+                              "draws its episodes uniformly (set train.failure_replay=0)")
         if self.algo != "mappo" and self.precision == "bfloat16":
             raise ConfigError(f"train.precision=bfloat16 is for algo=mappo; algo={self.algo} trains in float32 "
                               "(use precision auto or float32)")

@@ -64,6 +64,7 @@ from piloc.train.checkpoints import (
 from piloc.train.config import TrainConfig
 from piloc.train.device import exact_float32, moved, on_cpu, torch_device
 from piloc.train.egocentric import critic_scalars
+from piloc.train.failure_replay import FailureReplay
 from piloc.train.loop import (
     last_good_checkpoint,
     progress_bar,
@@ -258,12 +259,15 @@ def _check_resumable(run_dir: Path, train_cfg: TrainConfig, world_cfg: WorldConf
     saved = OmegaConf.load(run_dir / CONFIG_NAME)
     now = OmegaConf.create(run_config_yaml(train_cfg, world_cfg))
     changed = []
+    defaults = {"train": dataclasses.asdict(TrainConfig()), "world": dataclasses.asdict(WorldConfig())}
     for section in ("train", "world"):
         old, new = OmegaConf.to_container(saved[section]), OmegaConf.to_container(now[section])
         for key in sorted(set(old) | set(new)):
-            if old.get(key) != new.get(key) and not (section == "train" and key in RESUMABLE_CHANGES) \
+            # A key newer than the run's config.yaml ran at its default there.
+            before = old[key] if key in old else defaults[section].get(key)
+            if before != new.get(key) and not (section == "train" and key in RESUMABLE_CHANGES) \
                     and not (section == "world" and key in RESUMABLE_WORLD_CHANGES):
-                changed.append(f"{section}.{key}: {old.get(key)!r} -> {new.get(key)!r}")
+                changed.append(f"{section}.{key}: {before!r} -> {new.get(key)!r}")
     if changed:
         raise ValueError(
             f"cannot resume {run_dir}: the config differs from its config.yaml in {'; '.join(changed)}. "
@@ -280,6 +284,8 @@ METRIC_FIELDS = (
     "val_success_rate", "val_average_steps", "val_targets_found", "best_val_success_rate", "best_val_average_steps",
     "share_simulator", "share_rollout_forward", "share_update",
     "seconds_simulator", "seconds_rollout_forward", "seconds_update", "seconds_validation",
+    # train.failure_replay's counts since the run started (blank with replay off).
+    "replay_kept", "replay_started", "replay_solved", "replay_waiting",
 )
 
 
@@ -538,6 +544,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         optimizer.load_state_dict(checkpoint["optimizer"])
         value_norm.load_state_dict(checkpoint["value_norm"])
     progress = restore_progress(checkpoint, checkpoint_path, curriculum, env, sampler)
+    replay = None
+    if cfg.failure_replay:
+        replay = FailureReplay(cfg.failure_replay, cfg.failure_replay_times, cfg.failure_replay_capacity,
+                               cfg.seed, B)
+        if checkpoint is not None:  # _check_resumable saw that the run had replay on
+            replay.load_state_dict(checkpoint["failure_replay"])
     update = start_update = progress.update
     best_validation, last_good, wall_before = progress.best_validation, progress.last_good, progress.wall_before
     network_info = dict(model_info(cfg.network, obs, world.pheromone_max), precision=precision)
@@ -651,6 +663,10 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                         if bar is not None and curriculum.limit != before:
                             bar.write(f"update {update}: episode step limit {before} -> {curriculum.limit} "
                                       f"(best team return {curriculum.best_return:.2f})")
+                    if replay is not None:
+                        # Replays start once episodes run as long as they ever will in training.
+                        full_length = not cfg.curriculum or curriculum.limit >= cfg.curriculum_max
+                        replay.after_step(env, final, G, collecting=full_length)
 
             # ============================================================ advantages
             tick = time.perf_counter()
@@ -757,6 +773,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     **{f"share_{key}": value / busy for key, value in timers.items()},
                     **{f"seconds_{key}": value for key, value in timers.items()},
                     "seconds_validation": validation_seconds,
+                    **(replay.metrics() if replay is not None else {}),
                 }
                 log.write(row)
                 window = {key: [] for key in window}
@@ -778,6 +795,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                                      wall_before + time.perf_counter() - wall_start, cfg, world),
                     "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                     "value_norm": value_norm.state_dict(), "network": network_info,
+                    **({"failure_replay": replay.state_dict()} if replay is not None else {}),
                 }), checkpoint_path)
                 # The update it was saved at, as policy-best.pt records it: what "trained for" reads.
                 save_verified(policy_file(model, dict(network_info, update=update)), run_dir / POLICY_NAME, "policy")
