@@ -161,3 +161,21 @@ def test_a_run_without_replay_cannot_resume_with_it(tmp_path):
     with pytest.raises(ValueError, match=r"train.failure_replay: 0.0 -> 0.5"):
         train(dataclasses.replace(replay_config(), total_env_steps=4 * 8 * 2), world, tmp_path, resume=True,
               env_factory=dungeon_env)
+
+
+def test_a_run_folder_from_before_failure_replay_still_resumes(tmp_path):
+    """config.yaml files written before the option lack its keys: they ran without replay, which resuming keeps."""
+    world = WorldConfig(max_steps=12)
+    off = replay_config(failure_replay=0.0, total_env_steps=4 * 8)
+    train(off, world, tmp_path, env_factory=dungeon_env)
+    config = tmp_path / "config.yaml"
+    lines = config.read_text().splitlines(keepends=True)
+    kept = [line for line in lines if not line.lstrip().startswith("failure_replay")]
+    assert len(lines) - len(kept) == 3
+    config.write_text("".join(kept))
+    row = train(dataclasses.replace(off, total_env_steps=4 * 8 * 2), world, tmp_path, resume=True,
+                env_factory=dungeon_env)
+    assert row["update"] == 2
+    with pytest.raises(ValueError, match=r"train.failure_replay: 0.0 -> 0.5"):
+        train(dataclasses.replace(off, failure_replay=0.5, total_env_steps=4 * 8 * 3), world, tmp_path, resume=True,
+              env_factory=dungeon_env)
