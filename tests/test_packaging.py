@@ -88,3 +88,15 @@ def test_the_engine_depends_on_nothing_above_it():
         above = {m for m in _module_level_imports(path)
                  if not m.startswith(("piloc.sim", "piloc.validation")) and m != "piloc"}
         assert not above, f"{path.name} imports {sorted(above)}"
+
+
+def test_the_code_has_no_unused_or_undefined_names_and_sorted_imports():
+    """``ruff check`` with pyproject.toml's rules (F, I) over every Python folder of the repository."""
+    import shutil
+    import subprocess
+
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
+    assert ruff, "ruff is in the dev extras: pip install -e '.[dev]'"
+    folders = ["piloc", "plugins", "configs", "tests", "scripts", "examples", "docs"]
+    result = subprocess.run([ruff, "check", *folders], cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
