@@ -23,6 +23,7 @@ PURPOSE_TARGET_WALK = 4
 PURPOSE_LINK_DROP = 5  # used by lossy communication plugins
 PURPOSE_RANDOM_POLICY = 0x101  # the evaluator's uniform random policy
 PURPOSE_POLICY_SAMPLE = 0x102  # the evaluator's draws from a checkpoint policy's distribution
+PURPOSE_FAILURE_REPLAY = 0x103  # the trainer's choice of failed scenarios to replay
 #: Purposes set aside for plugins: ``PLUGIN_PURPOSES.start`` to ``PLUGIN_PURPOSES.stop - 1``.
 #: piloc itself never draws from them, so a plugin's random numbers never
 #: coincide with the world's; two plugins should pick different ones (and

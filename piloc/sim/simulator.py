@@ -368,6 +368,15 @@ class Simulator:
     def next_episode(self, mask: torch.Tensor) -> None:
         self.env_info[:, K.ENV_EPISODE] += mask.to(torch.int32)
 
+    def scenario(self, b: int) -> tuple[int, int]:
+        """Environment b's current episode as (seed, episode number): what its draws hash."""
+        return int(self.env_info[b, K.ENV_SEED]), int(self.env_info[b, K.ENV_EPISODE])
+
+    def queue_scenario(self, b: int, seed: int, episode: int) -> None:
+        """Make environment b's next :meth:`next_episode` and reset play episode ``episode`` of ``seed``."""
+        self.env_info[b, K.ENV_SEED] = seed
+        self.env_info[b, K.ENV_EPISODE] = episode - 1  # next_episode counts one on first
+
     def reset(self, mask: torch.Tensor, map_override: torch.Tensor | None = None) -> None:
         """Place agents and targets in the masked environments; blank their observations.
 

@@ -30,14 +30,13 @@ from collections import deque
 import torch
 
 from piloc.sim import hashing
-from piloc.sim.kernels.layout import ENV_EPISODE, ENV_SEED
-
-#: Purpose of the replay's random draws (hashing.stream's high half).
-PURPOSE_FAILURE_REPLAY = 0x103
 
 
 class FailureReplay:
     """Failed scenarios waiting to be replayed, and which environments replay one now.
+
+    A scenario is ``(seed, episode number)``, what the simulator's draws hash
+    (:meth:`~piloc.sim.simulator.Simulator.scenario`).
 
     Args:
         probability: chance that an episode start replays a waiting scenario.
@@ -49,12 +48,12 @@ class FailureReplay:
 
     def __init__(self, probability: float, times: int, capacity: int, seed: int, batch_size: int):
         self.probability, self.times, self.seed = float(probability), int(times), int(seed)
-        #: (env seed, episode number, replays so far) per waiting scenario.
+        #: (seed, episode number, replays so far) per waiting scenario.
         self.waiting: deque[tuple[int, int, int]] = deque(maxlen=int(capacity))
         #: Per environment: replays so far of the scenario it plays now (0: one of its own).
-        self.playing = torch.zeros(batch_size, dtype=torch.int64)
-        #: Per environment that replays: the seed and episode number of its own next episode.
-        self.own = torch.zeros((batch_size, 2), dtype=torch.int64)
+        self.playing = [0] * batch_size
+        #: Per environment that replays: the scenario its own stream plays next.
+        self.own = [(0, 0)] * batch_size
         self.draws = 0
         self.kept = self.replayed = self.solved = 0
 
@@ -72,42 +71,36 @@ class FailureReplay:
             collecting: whether failures are kept and replayed now (the trainer: once
                 the episode limit is the curriculum's last).
         """
-        info = env.sim.env_info
+        sim = env.sim
         restart = torch.zeros(env.batch_size, dtype=torch.bool)
         for b, found in zip(final["env_ids"].tolist(), final["targets_found"].tolist()):
-            # Auto-reset counted one more episode: the one that ended is the number before it.
-            seed, episode = int(info[b, ENV_SEED]), int(info[b, ENV_EPISODE]) - 1
-            replays = int(self.playing[b])
+            # Auto-reset has started the next episode: the one that ended is the number before it.
+            seed, episode = sim.scenario(b)
+            replays = self.playing[b]
             if found < n_targets and collecting and replays < self.times:
-                self.waiting.append((seed, episode, replays))
+                self.waiting.append((seed, episode - 1, replays))
                 self.kept += replays == 0
             elif found == n_targets and replays:
                 self.solved += 1
             if collecting and self.waiting and self._draw(b) < self.probability:
-                chosen = self.waiting.popleft()
+                chosen_seed, chosen_episode, chosen_replays = self.waiting.popleft()
                 if not replays:  # keep where its own stream stands
-                    self.own[b] = torch.tensor([int(info[b, ENV_SEED]), int(info[b, ENV_EPISODE])])
-                self._point(info, b, chosen[0], chosen[1])
-                self.playing[b] = chosen[2] + 1
+                    self.own[b] = (seed, episode)
+                sim.queue_scenario(b, chosen_seed, chosen_episode)
+                self.playing[b] = chosen_replays + 1
                 self.replayed += 1
                 restart[b] = True
             elif replays:  # back to its own stream, at the episode auto-reset drew
-                self._point(info, b, int(self.own[b, 0]), int(self.own[b, 1]))
+                sim.queue_scenario(b, *self.own[b])
                 self.playing[b] = 0
                 restart[b] = True
         if bool(restart.any()):
             env.restart(restart)
 
-    @staticmethod
-    def _point(info: torch.Tensor, b: int, seed: int, episode: int) -> None:
-        # restart() counts one episode on before it draws: point one before the wanted one.
-        info[b, ENV_SEED] = seed
-        info[b, ENV_EPISODE] = episode - 1
-
     def _draw(self, b: int) -> float:
         """A uniform [0, 1) number from the run's seed, the draw count and environment ``b``."""
         self.draws += 1
-        value = hashing.hash4(self.seed, self.draws, b, hashing.stream(PURPOSE_FAILURE_REPLAY))
+        value = hashing.hash4(self.seed, self.draws, b, hashing.stream(hashing.PURPOSE_FAILURE_REPLAY))
         return value / float(1 << 32)
 
     def metrics(self) -> dict:
@@ -116,13 +109,13 @@ class FailureReplay:
                 "replay_waiting": len(self.waiting)}
 
     def state_dict(self) -> dict:
-        return {"waiting": list(self.waiting), "playing": self.playing.clone(), "own": self.own.clone(),
+        return {"waiting": list(self.waiting), "playing": list(self.playing), "own": list(self.own),
                 "draws": self.draws, "kept": self.kept, "replayed": self.replayed, "solved": self.solved}
 
     def load_state_dict(self, state: dict) -> None:
         self.waiting.clear()
         self.waiting.extend(tuple(entry) for entry in state["waiting"])
-        self.playing.copy_(state["playing"])
-        self.own.copy_(state["own"])
+        self.playing = [int(count) for count in state["playing"]]
+        self.own = [tuple(scenario) for scenario in state["own"]]
         self.draws, self.kept = int(state["draws"]), int(state["kept"])
         self.replayed, self.solved = int(state["replayed"]), int(state["solved"])
