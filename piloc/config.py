@@ -74,6 +74,13 @@ class MapsConfig:
     #: For source=rooms: how many maps to generate, and their seed.
     count: int = 256
     seed: int = 0
+    #: Training's draw only (validation and evaluation always draw uniformly): the
+    #: share of training episodes played on the long maps (piloc.maps.difficulty,
+    #: docs/how-to/train.md "Long maps more often"); 0 draws every map equally often.
+    long_map_share: float = 0.0
+    #: Which training maps are long: this fraction of them, those whose free space
+    #: has the largest diameter.
+    long_map_fraction: float = 0.2
 
 
 @dataclass

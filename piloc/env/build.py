@@ -44,6 +44,23 @@ def load_maps(config: DictConfig, split: str):
     raise ValueError(f"maps.source={source!r} is not known; allowed: dungeon, rooms, movingai")
 
 
+def training_maps(config: DictConfig):
+    """The maps training draws from, and the share of the draw that long maps get (``None`` when uniform).
+
+    The train split, with ``maps.long_map_share`` of the draw given to the
+    ``maps.long_map_fraction`` of maps whose free space reaches furthest
+    (:func:`piloc.maps.difficulty.emphasise_long_maps`); the validation and
+    evaluation environments never use this pool.
+    """
+    from piloc.maps.difficulty import emphasise_long_maps
+
+    maps = load_maps(config, "train")
+    share = float(config.maps.long_map_share)
+    if share == 0.0:
+        return maps, None
+    return emphasise_long_maps(maps, float(config.maps.long_map_fraction), share)
+
+
 def require_installed(config: DictConfig, kind: str, name: str, where: str) -> None:
     """Raise ConfigError when the plugin ``name`` that ``config`` needs at ``where`` is not installed,
     saying which distribution the config's ``plugins`` record says it came from."""
