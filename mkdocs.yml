@@ -112,6 +112,7 @@ nav:
           - piloc.sim.hashing: reference/api/sim-hashing.md
           - piloc.sim.launch: reference/api/sim-launch.md
           - piloc.maps: reference/api/maps.md
+          - piloc.maps.difficulty: reference/api/maps-difficulty.md
           - piloc.eval.metrics: reference/api/eval-metrics.md
           - piloc.eval.config: reference/api/eval-config.md
           - piloc.eval.policies: reference/api/eval-policies.md

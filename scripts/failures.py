@@ -4,7 +4,9 @@ Plays SPEC's evaluation protocol (250 test scenarios per seed) and, for
 every failed episode, looks at the team's union map at the end (the global
 state's obstacle channel): how many of the map's free cells nobody ever
 saw, and whether each target still to find stood in such a cell or in a
-seen one (with the time-mark code of that cell: how stale it was).
+seen one (with the time-mark code of that cell: how stale it was), and how
+far the map's free space reaches (its diameter, `piloc.maps.difficulty`,
+and the share of the split's maps that reach at least as far).
 
     python scripts/failures.py piloc/policies/piloc-seed2.pt --seeds 0 1 2 3
     python scripts/failures.py frontier --seeds 0 1 2 3
@@ -23,6 +25,7 @@ from piloc.env.build import load_maps, make_env  # noqa: E402
 from piloc.eval.config import draw_scenarios, eval_config  # noqa: E402
 from piloc.eval.policies import CheckpointPolicy, FrontierBaseline  # noqa: E402
 from piloc.eval.runner import evaluation_config, play_batch  # noqa: E402
+from piloc.maps.difficulty import free_space_diameters  # noqa: E402
 from piloc.sim.kernels import CODE_FREE, TARGET_COL, TARGET_FOUND, TARGET_ROW  # noqa: E402
 
 
@@ -36,6 +39,7 @@ def failures_of(policy, experiment: str, overrides: list[str], seed: int) -> tup
     env = make_env(config, settings.scenarios, split="eval", autoreset=False, maps=maps)
     map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
     episodes = play_batch(env, policy, map_ids, env_seeds)
+    diameters = free_space_diameters(maps.grids)  # int64 [M]
     known = env.observation["state"][:, 0].numpy() == CODE_FREE   # [B, N, N] the team's known free cells
     marks = env.observation["state"][:, 1].numpy()
     targets = env.sim.targets.numpy()
@@ -49,6 +53,8 @@ def failures_of(policy, experiment: str, overrides: list[str], seed: int) -> tup
             "seed": seed, "scenario": b, "map": maps.names[map_ids[b]],
             "targets_found": episodes["targets_found"][b],
             "free_cells": int(free.sum()), "unseen_free_cells": int((free & ~known[b]).sum()),
+            "diameter": int(diameters[map_ids[b]]),
+            "longest_share": float((diameters >= diameters[map_ids[b]]).mean()),
             "targets_left": ["unseen" if not known[b][r, c] else f"seen, code {int(marks[b][r, c])}" for r, c in left],
         })
     return failed, len(episodes["success"])
@@ -75,11 +81,13 @@ def main() -> None:
             rows.append(row)
             print(f"seed {row['seed']} scenario {row['scenario']} {row['map']}: {row['targets_found']} targets found, "
                   f"{row['unseen_free_cells']} of {row['free_cells']} free cells never seen, "
+                  f"diameter {row['diameter']} (longest {row['longest_share']:.0%}), "
                   f"left: {', '.join(row['targets_left'])}")
     unseen = sum(row["unseen_free_cells"] > 0 for row in rows)
     left = [where for row in rows for where in row["targets_left"]]
     print(f"\n{len(rows)} failures in {episodes} episodes; {unseen} of them ended with free cells never seen; "
-          f"of the {len(left)} targets left, {sum(w == 'unseen' for w in left)} stood in never-seen cells")
+          f"of the {len(left)} targets left, {sum(w == 'unseen' for w in left)} stood in never-seen cells; "
+          f"{sum(row['longest_share'] <= 0.2 for row in rows)} on the longest fifth of maps")
 
 
 if __name__ == "__main__":

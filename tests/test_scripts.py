@@ -67,3 +67,18 @@ def test_conv_variants_compute_the_models_own_convolutions():
         both = script.grouped_stack(actor.convs, critic.convs, torch.cat([view, other], dim=3).permute(0, 3, 1, 2))
         torch.testing.assert_close(both[:, :32], reference)
         torch.testing.assert_close(both[:, 32:], script.conv_stack(critic.convs, other.permute(0, 3, 1, 2)))
+
+
+def test_train_split_sr_plays_every_file_on_the_same_fresh_scenarios_and_refuses_used_seeds():
+    from piloc.train.validation import Validator
+
+    script = load_script("train_split_sr")
+    policy = str(SCRIPTS.parent / "piloc" / "policies" / "piloc.pt")
+    rows = script.play([policy, policy], scenarios=6, seed=3000, overrides=OVERRIDES)
+    config = load_config("piloc", OVERRIDES)
+    env = make_env(config, 6, split="train", autoreset=False)
+    expected = Validator(env, 6, 3000, 40).run(script.CheckpointPolicy(policy))
+    assert rows[0] == rows[1] == (policy, round(expected.success_rate * 6), 6, expected.average_steps)
+    for used in (1000, 2000):
+        with pytest.raises(ValueError, match=f"--seed {used} drew the scenarios that chose the files"):
+            script.play([policy], scenarios=6, seed=used)
