@@ -2,8 +2,9 @@
 
 Where the learned policy fails, a room is left unseen at the end of a
 long map: on 2,000 training-split scenarios of the shipped ``piloc.pt``,
-12 of its 20 failures came from the tenth of maps whose free space reaches
-furthest (``docs/how-to/train.md``, "Long maps more often"). The measure is
+12 of its 20 failures came from the fifth of maps whose free space reaches
+furthest, 10 from the longest tenth (``docs/how-to/train.md``, "Long maps
+more often"). The measure is
 the free space's *diameter*: the most 4-connected moves a shortest path
 between two free cells of the map needs.
 
