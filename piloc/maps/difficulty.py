@@ -89,30 +89,35 @@ def free_space_diameters(grids: np.ndarray, chunk: int = 1024) -> np.ndarray:
     return diameters
 
 
-def long_map_repeats(diameters: np.ndarray, fraction: float, share: float) -> np.ndarray:
-    """int64 [M]: how many times each map enters the training pool.
-
-    The ``ceil(fraction * M)`` maps of largest diameter (ties broken by map
-    order, so the choice is the same on every run) are the long maps. A long
-    map is listed ``round(w)`` times and every other map once, with ``w`` the
-    weight that gives the long maps ``share`` of the draw; when ``w < 1`` the
-    other maps are listed ``round(1 / w)`` times instead. Rounding makes the
-    realised share (:func:`pool_share`) close to ``share``, not equal to it.
-    """
+def long_maps(diameters: np.ndarray, fraction: float) -> np.ndarray:
+    """bool [M]: the ``ceil(fraction * M)`` maps of largest diameter (ties broken by map order, the same on every run)."""
     if not 0.0 < fraction < 1.0:
         raise ValueError(f"maps.long_map_fraction={fraction} must lie strictly between 0 and 1")
-    if not 0.0 < share < 1.0:
-        raise ValueError(f"maps.long_map_share={share} must lie strictly between 0 and 1 (0 turns the emphasis off)")
     m = len(diameters)
     n_long = int(np.ceil(fraction * m))
     if n_long >= m:
         raise ValueError(f"maps.long_map_fraction={fraction} makes every one of the {m} maps a long map; "
                          "lower it so some maps stay ordinary")
-    order = np.argsort(-np.asarray(diameters), kind="stable")
     is_long = np.zeros(m, dtype=bool)
-    is_long[order[:n_long]] = True
-    weight = share / (1.0 - share) * (m - n_long) / n_long
-    repeats = np.ones(m, dtype=np.int64)
+    is_long[np.argsort(-np.asarray(diameters), kind="stable")[:n_long]] = True
+    return is_long
+
+
+def long_map_repeats(diameters: np.ndarray, fraction: float, share: float) -> np.ndarray:
+    """int64 [M]: how many times each map enters the training pool.
+
+    A long map (:func:`long_maps`) is listed ``round(w)`` times and every
+    other map once, with ``w`` the weight that gives the long maps ``share``
+    of the draw; when ``w < 1`` the other maps are listed ``round(1 / w)``
+    times instead. Rounding makes the realised share (:func:`pool_share`)
+    close to ``share``, not equal to it.
+    """
+    is_long = long_maps(diameters, fraction)
+    if not 0.0 < share < 1.0:
+        raise ValueError(f"maps.long_map_share={share} must lie strictly between 0 and 1 (0 turns the emphasis off)")
+    n_long = int(is_long.sum())
+    weight = share / (1.0 - share) * (len(diameters) - n_long) / n_long
+    repeats = np.ones(len(diameters), dtype=np.int64)
     if weight >= 1.0:
         repeats[is_long] = int(round(weight))
     else:
@@ -122,10 +127,7 @@ def long_map_repeats(diameters: np.ndarray, fraction: float, share: float) -> np
 
 def pool_share(repeats: np.ndarray, diameters: np.ndarray, fraction: float) -> float:
     """The share of pool entries that are long maps (what the draw gives them), for ``repeats`` of :func:`long_map_repeats`."""
-    m = len(diameters)
-    n_long = int(np.ceil(fraction * m))
-    order = np.argsort(-np.asarray(diameters), kind="stable")
-    return float(repeats[order[:n_long]].sum() / repeats.sum())
+    return float(repeats[long_maps(diameters, fraction)].sum() / repeats.sum())
 
 
 def emphasise_long_maps(maps: MapSet, fraction: float, share: float) -> tuple[MapSet, float]:
