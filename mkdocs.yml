@@ -118,6 +118,7 @@ nav:
           - piloc.eval.policies: reference/api/eval-policies.md
           - piloc.eval.runner: reference/api/eval-runner.md
           - piloc.eval.frontier: reference/api/eval-frontier.md
+          - piloc.eval.paired: reference/api/eval-paired.md
           - piloc.train.config: reference/api/train-config.md
           - piloc.train.models: reference/api/train-models.md
           - piloc.train.egocentric: reference/api/train-egocentric.md

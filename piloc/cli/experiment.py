@@ -1,4 +1,4 @@
-"""``piloc experiment comparison|ablation|scalability|comm-sweep``: the paper's experiments and a comm sweep.
+"""``piloc experiment comparison|ablation|scalability|comm-sweep|paired``: the paper's experiments, a comm sweep, paired differences.
 
 Each writes a results folder (``results.md`` with the paper's numbers
 beside ours, ``results.json``, PNG plots, and every run under ``runs/``).
@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import argparse
 
-from piloc.studies import ablation, comm_sweep, comparison, scalability
+from piloc.studies import ablation, comm_sweep, comparison, paired, scalability
 
 #: Study modules, each with ``add_command(subparsers)``, in help order.
-EXPERIMENTS = (comparison, ablation, scalability, comm_sweep)
+EXPERIMENTS = (comparison, ablation, scalability, comm_sweep, paired)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:

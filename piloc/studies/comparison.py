@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from piloc.eval.paired import HEADERS as PAIRED_HEADERS
+from piloc.eval.paired import paired_difference
 from piloc.studies import paper, shipped
 from piloc.studies.common import Plan, add_common_arguments, check_file, plan_from
 from piloc.studies.report import (
@@ -130,8 +132,32 @@ def default_model() -> str:
     return model_label(OmegaConf.structured(train_config(load_config("piloc")).network))
 
 
-def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log=print) -> Path:
-    """Evaluate ``methods`` (learned ones first, then the baselines you pass) and write the results folder."""
+def paired_rows(summaries: dict, labels: list[str], reference: str) -> tuple[list[list[str]], dict]:
+    """Each row's :class:`~piloc.eval.paired.PairedDifference` against the ``reference`` row, as table rows and JSON.
+
+    Nothing when no row is labelled ``reference``.
+    """
+    if reference not in summaries:
+        return [], {}
+    against = summaries[reference].runs
+    confidence = float(against[0].eval["confidence"])
+    rows, data = [], {}
+    for label in labels:
+        if label == reference:
+            continue
+        difference = paired_difference(summaries[label].runs, against, confidence)
+        rows.append([label] + difference.cells())
+        data[label] = difference.to_dict()
+    return rows, data
+
+
+def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log=print,
+                   reference: str = "Frontier") -> Path:
+    """Evaluate ``methods`` (learned ones first, then the baselines you pass) and write the results folder.
+
+    ``reference``: the row every other row is compared with scenario by
+    scenario (:mod:`piloc.eval.paired`), when one has that label.
+    """
     jobs, rows = [], []
     for method in methods:
         for mode in method.modes:
@@ -201,6 +227,11 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
         "knowing where the targets are." if OMNISCIENT in named else "",
     ]
     sections = ["## Table 1: comparison", table, "![SR and AS](comparison.png)"]
+    against_rows, against_data = paired_rows(summaries, labels, reference)
+    if against_rows:
+        level = round(100 * float(summaries[reference].runs[0].eval["confidence"]))
+        sections += [f"## Paired against {reference}", paired_text(reference, level),
+                     markdown_table(["method", *PAIRED_HEADERS], against_rows)]
     if seed_rows:
         sections += ["## Each training seed", markdown_table(["method", "training seed", "file", "SR", "AS", "ANTO"],
                                                               seed_rows)]
@@ -211,7 +242,8 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
                           checkpoints=method.checkpoints,
                           training_seeds=[per_training_seed[(label, i + 1)].to_dict()
                                           for i in range(len(method.checkpoints))] if len(method.checkpoints) > 1
-                          else [])
+                          else [], paired={"reference": reference, **against_data[label]} if label in against_data
+                          else None)
                      for label, method in rows]}
     path = write_results(plan.out_dir, "PILOC comparison", settings, sections, data)
     if log is not None:
@@ -220,6 +252,17 @@ def run_comparison(methods: list[Method], plan: Plan, notes: list[str] = (), log
             log(f"note: {note}")
         log(f"wrote {path}")
     return path
+
+
+def paired_text(reference: str, level: int = 95) -> str:
+    """The paragraph above the paired table: what its columns mean (``level``: the intervals' confidence, %)."""
+    return (f"Every row minus {reference}, scenario by scenario on the scenarios both played "
+            "(piloc.eval.paired): the SR difference in percentage points and the AS difference in steps, each "
+            f"with its {level}% interval; the episode pairs (one of the row's, one of {reference}'s, on the same "
+            "scenario; scaled to one pair a scenario) where only the row's / only "
+            f"{reference}'s episode succeeded; and p of no SR difference (McNemar's exact test when both have one "
+            "episode a scenario, else the normal test of the mean difference): a p above 0.05 means these "
+            "scenarios cannot tell the two apart.")
 
 
 def loader_available() -> bool:
@@ -270,7 +313,11 @@ def run(args: argparse.Namespace) -> int:
     if not methods:
         notes.append("no learned method (none shipped, none given with --checkpoint NAME=PATH or --methods "
                      "FILE): comparing the baselines only")
-    run_comparison(methods + baselines(), plan, notes)
+    labels = [row_label(m, fallback, mode) for m in methods + baselines() for mode in m.modes for fallback in m.fallbacks]
+    if args.paired_against not in labels:
+        raise ValueError(f"--paired-against {args.paired_against!r} is not a row of this table; its rows are: "
+                         + ", ".join(labels))
+    run_comparison(methods + baselines(), plan, notes, reference=args.paired_against)
     return 0
 
 
@@ -288,4 +335,6 @@ def add_command(subparsers) -> None:
     parser.add_argument("--no-shipped", action="store_true", help="leave out the shipped policies")
     parser.add_argument("--greedy", action="store_true",
                         help="also evaluate every learned method with greedy (argmax) actions")
+    parser.add_argument("--paired-against", metavar="ROW", default="Frontier",
+                        help="the row every other row is compared with scenario by scenario (default: Frontier)")
     parser.set_defaults(handler=run)

@@ -1,0 +1,168 @@
+"""Paired comparison of two methods on the scenarios both played: SR and AS differences and a sign test.
+
+Two methods evaluated on the same scenarios (the same eval seeds) can be
+compared far more sharply than by setting their two SR intervals side by
+side: most scenarios are solved by both or by neither, and only the
+scenarios where they disagree say which is better. This module pairs the
+episodes of a method with those of a reference by scenario and reports:
+
+* **SR difference**, method minus reference: the mean over scenarios of
+  ``d_s = m_s - r_s``, where ``m_s`` is the method's share of successful
+  episodes on scenario ``s`` (a method with three training seeds has three
+  episodes there, so ``m_s`` is 0, 1/3, 2/3 or 1) and ``r_s`` the
+  reference's. Its interval is the normal one of a mean of the ``d_s``
+  (``mean +- z * sd / sqrt(n)``, ``ddof=1``); the scenario is the unit, so
+  a method's training seeds are not counted as independent scenarios.
+* **won / lost**: pairs of one episode of the method and one of the
+  reference on the same scenario where only the method's / only the
+  reference's succeeded (with one episode each, the scenarios where they
+  disagree). The SR difference is ``(won - lost) / pairs``.
+* **p**, two-sided, of "no difference": with one episode of each per
+  scenario, McNemar's exact test (the sign test on won against lost);
+  otherwise (several training seeds, say) the normal test of the mean of the
+  ``d_s``, the same statistic as the interval. A small p says the methods
+  differ; a large one says these scenarios cannot tell them apart.
+* **AS difference**: the same paired mean of the steps (a failure counts as
+  ``max_steps``, as AS counts it).
+
+A scenario is identified by the evaluation settings that draw and play it
+(split, agents, targets, step limit) and its map and environment seed, so
+only episodes of the very same scenario are paired.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import numpy as np
+
+from piloc.eval.metrics import Estimate, mean_estimate
+
+#: The evaluation settings that, with the map and the env seed, make a scenario.
+SCENARIO_SETTINGS = ("split", "n_agents", "n_targets", "max_steps")
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """Method minus reference over the scenarios both played (module doc).
+
+    Attributes:
+        scenarios: how many scenarios were paired.
+        sr: SR difference as a fraction (-1 to 1), with its interval.
+        steps: AS difference in steps, with its interval.
+        won: episode pairs where only the method's episode succeeded.
+        lost: episode pairs where only the reference's succeeded.
+        p_value: two-sided p of "no SR difference".
+        test: "mcnemar-exact" (one episode of each per scenario) or "normal".
+    """
+
+    scenarios: int
+    sr: Estimate
+    steps: Estimate
+    won: float
+    lost: float
+    p_value: float
+    test: str
+
+    def to_dict(self) -> dict:
+        return {"scenarios": self.scenarios, "SR": self.sr.to_dict(), "AS": self.steps.to_dict(),
+                "won": self.won, "lost": self.lost, "p_value": self.p_value, "test": self.test}
+
+    def cells(self) -> list[str]:
+        """Table cells: scenarios, SR difference in points, won / lost, p (and its test), AS difference."""
+        return [f"{self.scenarios:,}", _signed(100 * self.sr.value, 100 * self.sr.low, 100 * self.sr.high, 2) + " pt",
+                f"{_count(self.won)} / {_count(self.lost)}", f"{_p_text(self.p_value)} ({TEST_NAMES[self.test]})",
+                _signed(self.steps.value, self.steps.low, self.steps.high, 2)]
+
+
+#: Headers matching :meth:`PairedDifference.cells`.
+HEADERS = ("scenarios paired", "SR difference", "episode pairs won / lost", "p", "AS difference")
+TEST_NAMES = {"mcnemar-exact": "McNemar", "normal": "normal"}
+
+
+def sign_test(better: int, worse: int) -> float:
+    """Exact two-sided sign test: the chance of a split at least this uneven if both directions were equally likely."""
+    if better < 0 or worse < 0:
+        raise ValueError(f"sign_test counts must be at least 0, got better={better}, worse={worse}")
+    n = better + worse
+    if n == 0:
+        return 1.0
+    smaller = min(better, worse)
+    # log-space sum of binomial(n, 1/2) probabilities up to the smaller count: exact and safe for large n.
+    logs = [math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) - n * math.log(2.0)
+            for k in range(smaller + 1)]
+    top = max(logs)
+    tail = math.exp(top) * sum(math.exp(value - top) for value in logs)
+    return min(1.0, 2.0 * tail)
+
+
+def scenario_keys(result) -> list[tuple]:
+    """The scenario of every episode of an :class:`~piloc.eval.runner.EvalResult` (module doc)."""
+    settings = tuple(result.eval[name] for name in SCENARIO_SETTINGS)
+    return [settings + (int(m), int(s)) for m, s in zip(result.episodes["map_id"], result.episodes["env_seed"])]
+
+
+def per_scenario(results: Sequence) -> dict[tuple, tuple[float, float, int]]:
+    """Scenario -> (share of successful episodes, mean steps with failures at ``max_steps``, episodes) over ``results``."""
+    successes: dict[tuple, list[float]] = {}
+    steps: dict[tuple, list[float]] = {}
+    for result in results:
+        limit = int(result.eval["max_steps"])
+        for key, won, lasted in zip(scenario_keys(result), result.episodes["success"], result.episodes["steps"]):
+            successes.setdefault(key, []).append(float(bool(won)))
+            steps.setdefault(key, []).append(float(lasted) if won else float(limit))
+    return {key: (float(np.mean(successes[key])), float(np.mean(steps[key])), len(successes[key]))
+            for key in successes}
+
+
+def paired_difference(method: Sequence, reference: Sequence, confidence: float = 0.95) -> PairedDifference:
+    """``method`` minus ``reference``, each a list of EvalResults (training seeds, eval seeds), paired by scenario.
+
+    Raises:
+        ValueError: when the two share no scenario (other eval seeds or settings).
+    """
+    ours, theirs = per_scenario(method), per_scenario(reference)
+    shared = [key for key in ours if key in theirs]
+    if not shared:
+        raise ValueError(f"no scenario in common: the method played {len(ours)} scenarios and the reference "
+                         f"{len(theirs)}, none with the same split, agents, targets, step limit, map and env seed; "
+                         "evaluate both with the same eval seeds and settings")
+    success_gap = np.array([ours[key][0] - theirs[key][0] for key in shared])
+    step_gap = np.array([ours[key][1] - theirs[key][1] for key in shared])
+    # Won / lost as episode pairs, over each scenario's (method episode, reference episode) pairs,
+    # scaled to one pair a scenario so that (won - lost) / scenarios is the SR difference.
+    won = float(sum(ours[key][0] * (1.0 - theirs[key][0]) for key in shared))
+    lost = float(sum((1.0 - ours[key][0]) * theirs[key][0] for key in shared))
+    sr = mean_estimate(success_gap, confidence, -1.0, 1.0)
+    if all(ours[key][2] == 1 and theirs[key][2] == 1 for key in shared):
+        return PairedDifference(len(shared), sr, mean_estimate(step_gap, confidence), won, lost,
+                                sign_test(int(won), int(lost)), "mcnemar-exact")
+    return PairedDifference(len(shared), sr, mean_estimate(step_gap, confidence), won, lost,
+                            normal_test(success_gap), "normal")
+
+
+def normal_test(differences: np.ndarray) -> float:
+    """Two-sided p of a zero mean for ``differences``, by the normal approximation (1.0 when they are all equal)."""
+    n = len(differences)
+    spread = float(np.std(differences, ddof=1)) if n > 1 else 0.0
+    if spread == 0.0:
+        return 1.0 if float(np.mean(differences)) == 0.0 or n < 2 else 0.0
+    z = abs(float(np.mean(differences))) / (spread / math.sqrt(n))
+    return 2.0 * (1.0 - NormalDist().cdf(z))
+
+
+def _count(value: float) -> str:
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
+
+
+def _signed(value: float, low: float, high: float, digits: int) -> str:
+    if math.isnan(low) or math.isnan(high):
+        return f"{value:+.{digits}f}"
+    return f"{value:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]"
+
+
+def _p_text(p: float) -> str:
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
