@@ -119,3 +119,27 @@ def test_the_comparison_refuses_a_paired_row_it_does_not_have(tmp_path):
 
     with pytest.raises(ValueError, match="--paired-against 'Frontir' is not a row"):
         piloc("comparison", *TINY, "--no-shipped", "--paired-against", "Frontir", "--out", str(tmp_path))
+
+
+def test_the_ablation_pairs_each_trained_variant_with_the_full_model_and_the_paired_command_reads_it(tmp_path):
+    import json
+
+    from test_experiments import TINY, piloc
+
+    from piloc.studies.common import POLICY_DIR
+    from piloc.studies.paired import paired_table, read_runs
+
+    full, without_pheromone = str(POLICY_DIR / "piloc-ablation.pt"), str(POLICY_DIR / "piloc-com.pt")
+    out = tmp_path / "ablation"
+    # The full model with two training seeds (the same file twice), one other variant.
+    assert piloc("ablation", *TINY, "--backend", "serial", "--checkpoint-dir", str(tmp_path),
+                 "--checkpoint", f"piloc={full}", "--checkpoint", f"piloc={full}",
+                 "--checkpoint", f"piloc-com={without_pheromone}", "--out", str(out)) == 0
+    section = (out / "results.md").read_text().split("## Paired against the full model `piloc`")[1].split("## Notes")[0]
+    assert "| `piloc-com` |" in section and "piloc-ph" not in section, "untrained variants have no paired row"
+    rows = {row["variant"]: row for row in json.loads((out / "results.json").read_text())["rows"]}
+    assert rows["piloc-com"]["paired_against_full"]["scenarios"] == 3
+    assert rows["piloc-ph"]["paired_against_full"] is None and rows["piloc"]["paired_against_full"] is None
+    pooled = read_runs([out])
+    assert len(pooled["piloc learned"]) == 2, "both training seeds of the full model, not refused as duplicates"
+    assert "| piloc-com learned | 1 | 3 |" in paired_table(pooled, "piloc learned")

@@ -413,6 +413,34 @@ def test_validation_changes_nothing_in_training_and_keeps_the_best_policy(tmp_pa
         tiny_env(WORLD, 2).reset(seed=1), deterministic=True).shape == (2, 2)
 
 
+def test_the_rollout_values_are_each_steps_critic_value_in_step_and_env_order():
+    """mappo.rollout_values runs the critic on several stored steps at once; each step must get its own values."""
+    from piloc.train.egocentric import critic_scalars
+    from piloc.train.models import build_model
+
+    envs, steps = 3, 5
+    env = tiny_env(WORLD, envs)
+    observation = env.reset(seed=4)
+    model = build_model(TINY_NET, observation, WORLD.pheromone_max).eval()
+    generator = torch.Generator().manual_seed(0)
+    per_step, stored = [], []
+    with torch.no_grad():
+        for _ in range(steps):
+            inputs = model.prepare(observation["grid"], observation.get("pheromone"), observation.get("state"),
+                                   critic_scalars(env.sim.targets_found, env.sim.step_count, WORLD.n_targets,
+                                                  WORLD.max_steps))
+            stored.append(inputs)
+            per_step.append(model.value_of(inputs))
+            observation = env.step(torch.randint(0, 4, (envs, WORLD.n_agents), generator=generator))[0]
+        storage = {key: torch.stack([inputs[key] for inputs in stored]) for key in stored[0]}
+        # Two steps a pass (6 samples with 3 envs): the passes split the 5 steps 2 + 2 + 1.
+        values = mappo.rollout_values(model, storage, batch=2 * envs)
+    assert values.shape == (steps, envs, WORLD.n_agents)
+    assert not torch.equal(per_step[0], per_step[-1]), "the steps differ, so a mixed-up order would show"
+    for t in range(steps):
+        torch.testing.assert_close(values[t], per_step[t], rtol=1e-5, atol=1e-6)
+
+
 def test_the_same_validation_twice_gives_the_same_result():
     from piloc.train.models import build_model
     from piloc.train.validation import ModelPolicy, Validator

@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from piloc.eval.paired import HEADERS as PAIRED_HEADERS
+from piloc.eval.paired import paired_difference
 from piloc.studies import paper, shipped
 from piloc.studies.common import (
     POLICY_DIR,
@@ -41,6 +43,8 @@ from piloc.studies.report import (
 )
 
 VARIANTS = tuple(paper.ABLATION)
+#: The variant with both mechanisms, which the paired table compares the others with.
+FULL = "piloc"
 
 
 def find_checkpoints(given: dict[str, list[str]], folder: Path | None) -> dict[str, list[str]]:
@@ -73,7 +77,8 @@ def run_ablation(checkpoints: dict[str, list[str]], plan: Plan, fallback: str = 
     for variant in VARIANTS:
         for index, checkpoint in enumerate(checkpoints.get(variant, [])):
             suffix = f"-t{index + 1}" if len(checkpoints[variant]) > 1 else ""
-            jobs += plan.jobs(f"{variant}-learned{suffix}", {"variant": variant, "policy": "learned"},
+            jobs += plan.jobs(f"{variant}-learned{suffix}", {"variant": variant, "policy": "learned",
+                                                             "train_seed": index + 1},
                               experiment=variant, policy="checkpoint", checkpoint=checkpoint,
                               eval={"fallback": fallback})
         jobs += plan.jobs(f"{variant}-frontier", {"variant": variant, "policy": "frontier"}, experiment=variant,
@@ -106,18 +111,36 @@ def run_ablation(checkpoints: dict[str, list[str]], plan: Plan, fallback: str = 
         "Frontier columns: the Frontier baseline in each variant's world (comm strategy of the variant; "
         "Frontier does not read the pheromone).",
     ]
-    sections = ["## Figure 6: ablation", table, "![ablation](ablation.png)",
-                "## Notes", "\n".join(f"- {note}" for note in notes if note)]
+    sections = ["## Figure 6: ablation", table, "![ablation](ablation.png)"]
+    paired = paired_against_full(summaries)
+    if paired:
+        sections += [f"## Paired against the full model `{FULL}`",
+                     "Each trained variant minus the full model, scenario by scenario on the same scenarios "
+                     "(piloc.eval.paired; the columns are those of the comparison's paired table): what taking a "
+                     "mechanism away costs, and whether these scenarios can tell.",
+                     markdown_table(["variant", *PAIRED_HEADERS], [[f"`{v}`", *d.cells()] for v, d in paired.items()])]
+    sections += ["## Notes", "\n".join(f"- {note}" for note in notes if note)]
     settings = Settings("per variant", plan.scenarios, plan.seeds, plan.max_steps, plan.backend, plan.workers,
                         plan.quick, plan.overrides, wall)
     data = {"rows": [{"variant": v, "paper": paper.ABLATION[v][1],
-                      "learned": None if mine is None else mine.to_dict(), "frontier": reference.to_dict()}
+                      "learned": None if mine is None else mine.to_dict(), "frontier": reference.to_dict(),
+                      "paired_against_full": paired[v].to_dict() if v in paired else None}
                      for v, mine, reference in zip(VARIANTS, learned, frontier)]}
     path = write_results(plan.out_dir, "PILOC ablation", settings, sections, data)
     if log is not None:
         log(table)
         log(f"wrote {path}")
     return path
+
+
+def paired_against_full(summaries: dict) -> dict:
+    """Variant -> its learned policy minus the full model's, paired by scenario; empty when the full model is untrained."""
+    full = summaries.get((FULL, "learned"))
+    if full is None:
+        return {}
+    confidence = float(full.runs[0].eval["confidence"])
+    return {variant: paired_difference(summaries[(variant, "learned")].runs, full.runs, confidence)
+            for variant in VARIANTS if variant != FULL and (variant, "learned") in summaries}
 
 
 def run(args: argparse.Namespace) -> int:

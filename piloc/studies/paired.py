@@ -3,7 +3,8 @@
 Every experiment command writes each evaluation it ran into its results
 folder (``runs/<key>/results.json``, with the episodes and the row's label).
 This command reads one or more such folders, pools the evaluations of each
-row label across them (a comparison on eval seeds 0-3 and another on seeds
+row across them (the comparison's method label; for the other experiments
+their labels joined, such as ``piloc-ph learned`` for the ablation) (a comparison on eval seeds 0-3 and another on seeds
 4-11 become one row over both), and compares every row with the reference
 row on the scenarios both played (:mod:`piloc.eval.paired`)::
 
@@ -25,6 +26,16 @@ from piloc.eval.paired import HEADERS, paired_difference
 from piloc.eval.runner import EvalResult
 from piloc.studies.report import markdown_table
 
+#: Labels that tell an evaluation's seed or folder, not its row.
+NOT_ROW_LABELS = ("seed", "train_seed", "key")
+
+
+def row_name(labels: dict) -> str:
+    """An evaluation's row: the comparison's ``method`` label, else its other labels joined ("piloc-ph learned")."""
+    if "method" in labels:
+        return str(labels["method"])
+    return " ".join(str(value) for key, value in labels.items() if key not in NOT_ROW_LABELS)
+
 
 def read_runs(folders) -> dict[str, list[EvalResult]]:
     """Row label -> the evaluations of that row in ``folders`` (each a results folder with ``runs/*/results.json``).
@@ -42,13 +53,14 @@ def read_runs(folders) -> dict[str, list[EvalResult]]:
                                     "piloc experiment command")
         for path in files:
             result = EvalResult.from_dict(json.loads(path.read_text()))
-            label = result.labels.get("method")
-            if label is None:
-                raise ValueError(f"{path} has no 'method' label: it was not written by piloc experiment comparison")
-            which = (label, result.labels.get("train_seed"), result.eval["seed"])
+            label = row_name(result.labels)
+            if not label:
+                raise ValueError(f"{path} has no row labels: it was not written by a piloc experiment command")
+            # The run's key names its row, training seed and eval seed (piloc-t2-s5).
+            which = result.labels.get("key", path.parent.name)
             if which in seen:
-                raise ValueError(f"{path} and {seen[which]} are the same evaluation (row {label!r}, training seed "
-                                 f"{which[1]}, eval seed {which[2]}): give each eval seed once")
+                raise ValueError(f"{path} and {seen[which]} are the same evaluation ({which}: row {label!r}, "
+                                 f"eval seed {result.eval['seed']}): give each eval seed of a row once")
             seen[which] = path
             rows.setdefault(label, []).append(result)
     return rows

@@ -92,6 +92,28 @@ RESUMABLE_CHANGES = {"total_env_steps", "checkpoint_every", "log_every", "progre
 #: World keys a resume may change (where the simulator runs; results do not depend on it).
 RESUMABLE_WORLD_CHANGES = {"backend"}
 
+#: About how many environment samples one critic pass of the rollout's values takes. Acting
+#: needs only the actor, so the critic values all T steps after the rollout, a few steps
+#: at a time: its convolutions cost about a third less per sample at 512 samples than at
+#: 64 (docs/explanation/performance.md, "Values after the rollout").
+VALUE_BATCH = 512
+
+
+def rollout_values(model, storage: dict[str, torch.Tensor], batch: int = VALUE_BATCH) -> torch.Tensor:
+    """The critic's values float32 [T, B, U] (normaliser units) of a rollout's stored inputs.
+
+    ``storage`` maps each prepared input to its [T, B, ...] tensor; the critic
+    runs on about ``batch`` environment samples (whole steps) at a time.
+    """
+    steps, envs = next(iter(storage.values())).shape[:2]
+    per_pass = max(1, batch // envs)
+    parts = []
+    for start in range(0, steps, per_pass):
+        stored = {key: value[start:start + per_pass].flatten(0, 1) for key, value in storage.items()}
+        value = model.value_of(stored)
+        parts.append(value.reshape(-1, envs, value.shape[-1]))
+    return torch.cat(parts)
+
 
 class TrainingDiverged(FloatingPointError):
     """A loss or gradient became NaN or infinite; the run stopped."""
@@ -622,8 +644,6 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 for key, value in inputs.items():
                     storage[key][t].copy_(value)
                 with torch.no_grad(), autocast():
-                    # The value first: sampling copies the logits to the CPU, which waits for both.
-                    values[t] = value_norm.denormalize(model.value_of(inputs))
                     step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
                 actions[t], logprobs[t] = step_actions, step_logprob
                 synchronize()
@@ -667,6 +687,13 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                         # Replays start once episodes run as long as they ever will in training.
                         full_length = not cfg.curriculum or curriculum.limit >= cfg.curriculum_max
                         replay.after_step(env, final, G, collecting=full_length)
+
+            # ============================================================ values
+            tick = time.perf_counter()
+            with torch.no_grad(), autocast():
+                values.copy_(value_norm.denormalize(rollout_values(model, storage)))
+            synchronize()
+            timers["rollout_forward"] += time.perf_counter() - tick
 
             # ============================================================ advantages
             tick = time.perf_counter()
