@@ -74,8 +74,15 @@ class PairedDifference:
     def cells(self) -> list[str]:
         """Table cells: scenarios, SR difference in points, won / lost, p (and its test), AS difference."""
         return [f"{self.scenarios:,}", _signed(100 * self.sr.value, 100 * self.sr.low, 100 * self.sr.high, 2) + " pt",
-                f"{_count(self.won)} / {_count(self.lost)}", f"{_p_text(self.p_value)} ({TEST_NAMES[self.test]})",
+                self._pairs(), f"{_p_text(self.p_value)} ({TEST_NAMES[self.test]})",
                 _signed(self.steps.value, self.steps.low, self.steps.high, 2)]
+
+
+    def _pairs(self) -> str:
+        # Whole pairs when each scenario has one episode a side, else tenths (a third of a pair is common).
+        if self.test == "mcnemar-exact":
+            return f"{self.won:.0f} / {self.lost:.0f}"
+        return f"{self.won:.1f} / {self.lost:.1f}"
 
 
 #: Headers matching :meth:`PairedDifference.cells`.
@@ -152,10 +159,6 @@ def normal_test(differences: np.ndarray) -> float:
         return 1.0 if float(np.mean(differences)) == 0.0 or n < 2 else 0.0
     z = abs(float(np.mean(differences))) / (spread / math.sqrt(n))
     return 2.0 * (1.0 - NormalDist().cdf(z))
-
-
-def _count(value: float) -> str:
-    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
 
 
 def _signed(value: float, low: float, high: float, digits: int) -> str:

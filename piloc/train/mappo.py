@@ -94,8 +94,9 @@ RESUMABLE_WORLD_CHANGES = {"backend"}
 
 #: About how many environment samples one critic pass of the rollout's values takes. Acting
 #: needs only the actor, so the critic values all T steps after the rollout, a few steps
-#: at a time: its convolutions cost about a third less per sample at 512 samples than at
-#: 64 (docs/explanation/performance.md, "Values after the rollout").
+#: at a time: alone, its convolutions cost about 30% less per sample at 512 samples than
+#: at 64; in training that is a few percent of the rollout's forward time
+#: (docs/explanation/performance.md, "Values after the rollout").
 VALUE_BATCH = 512
 
 
