@@ -55,7 +55,8 @@ SKIPPED = {
 # What each tutorial leaves behind for the reader to look at, checked after it ran.
 SHOULD_SEE = {
     "01-quickstart.md": ["results/first/results.md", "results/first/comparison.png", "episode.gif"],
-    "02-ablations.md": ["results/ablation/results.md", "results/ablation/ablation.png", "results/lossy/results.json"],
+    "02-ablations.md": ["results/ablation/results.md", "results/ablation/ablation.png", "results/ablation/paired.md",
+                        "results/lossy/results.json"],
     "03-comm-plugin.md": ["piloc-periodic/pyproject.toml", "results/periodic-5/results.json", "comm-comparison.png"],
     "04-reward-and-planner.md": ["spread-out.yaml", "results/random-guard/results.json"],
     "05-training.md": ["runs/first/policy.pt", "runs/killed/policy.pt", "results/trained/results.json"],
