@@ -143,3 +143,18 @@ def test_the_ablation_pairs_each_trained_variant_with_the_full_model_and_the_pai
     pooled = read_runs([out])
     assert len(pooled["piloc learned"]) == 2, "both training seeds of the full model, not refused as duplicates"
     assert "| piloc-com learned | 1 | 3 |" in paired_table(pooled, "piloc learned")
+
+
+def test_a_row_without_shared_scenarios_gets_a_dash_not_an_error():
+    from types import SimpleNamespace
+
+    from piloc.studies.comparison import paired_rows
+
+    # paired_rows reads each row's evaluations (a Summary's runs) and nothing else.
+    frontier = SimpleNamespace(runs=[result([1, 0], [40, 250])])
+    elsewhere = SimpleNamespace(runs=[result([1, 1], [30, 30], n_agents=3)])
+    same = SimpleNamespace(runs=[result([1, 1], [30, 30])])
+    summaries = {"Frontier": frontier, "other": elsewhere, "same": same}
+    rows, data = paired_rows(summaries, ["Frontier", "other", "same"], "Frontier")
+    assert rows[0][:2] == ["other", "0 (other scenarios)"] and "other" not in data
+    assert rows[1][0] == "same" and data["same"]["won"] == 1

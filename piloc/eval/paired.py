@@ -1,4 +1,4 @@
-"""Paired comparison of two methods on the scenarios both played: SR and AS differences and a sign test.
+"""Paired comparison of two methods on the scenarios both played: SR and AS differences, and a test.
 
 Two methods evaluated on the same scenarios (the same eval seeds) can be
 compared far more sharply than by setting their two SR intervals side by
@@ -76,7 +76,6 @@ class PairedDifference:
         return [f"{self.scenarios:,}", _signed(100 * self.sr.value, 100 * self.sr.low, 100 * self.sr.high, 2) + " pt",
                 self._pairs(), f"{_p_text(self.p_value)} ({TEST_NAMES[self.test]})",
                 _signed(self.steps.value, self.steps.low, self.steps.high, 2)]
-
 
     def _pairs(self) -> str:
         # Whole pairs when each scenario has one episode a side, else tenths (a third of a pair is common).

@@ -145,7 +145,13 @@ def paired_rows(summaries: dict, labels: list[str], reference: str) -> tuple[lis
     for label in labels:
         if label == reference:
             continue
-        difference = paired_difference(summaries[label].runs, against, confidence)
+        try:
+            difference = paired_difference(summaries[label].runs, against, confidence)
+        except ValueError:
+            # Played other scenarios (an experiment with other eval settings): nothing to pair,
+            # which must not cost the table the evaluations already run.
+            rows.append([label, "0 (other scenarios)"] + ["—"] * (len(PAIRED_HEADERS) - 1))
+            continue
         rows.append([label] + difference.cells())
         data[label] = difference.to_dict()
     return rows, data
