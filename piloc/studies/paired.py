@@ -3,10 +3,11 @@
 Every experiment command writes each evaluation it ran into its results
 folder (``runs/<key>/results.json``, with the episodes and the row's label).
 This command reads one or more such folders, pools the evaluations of each
-row across them (the comparison's method label; for the other experiments
-their labels joined, such as ``piloc-ph learned`` for the ablation) (a comparison on eval seeds 0-3 and another on seeds
-4-11 become one row over both), and compares every row with the reference
-row on the scenarios both played (:mod:`piloc.eval.paired`)::
+row across them, so that a comparison on eval seeds 0-3 and another on
+seeds 4-11 become one row over both, and compares every row with the
+reference row on the scenarios both played (:mod:`piloc.eval.paired`). A
+row is the comparison's method label, or for the other experiments their
+labels joined, such as ``piloc-ph learned`` for the ablation::
 
     piloc experiment comparison --seeds 4 --out results/a
     piloc experiment comparison --first-seed 4 --seeds 8 --out results/b
@@ -45,7 +46,7 @@ def read_runs(folders) -> dict[str, list[EvalResult]]:
         ValueError: an evaluation has no row label, or the same one is in two places.
     """
     rows: dict[str, list[EvalResult]] = {}
-    seen: dict[tuple, Path] = {}
+    seen: dict[tuple[str, str], Path] = {}
     for folder in folders:
         files = sorted(Path(folder).glob("runs/*/results.json"))
         if not files:
@@ -56,10 +57,10 @@ def read_runs(folders) -> dict[str, list[EvalResult]]:
             label = row_name(result.labels)
             if not label:
                 raise ValueError(f"{path} has no row labels: it was not written by a piloc experiment command")
-            # The run's key names its row, training seed and eval seed (piloc-t2-s5).
-            which = result.labels.get("key", path.parent.name)
+            # Within a row, the run's key tells its training seed and eval seed apart (piloc-t2-s5).
+            which = (label, result.labels.get("key", path.parent.name))
             if which in seen:
-                raise ValueError(f"{path} and {seen[which]} are the same evaluation ({which}: row {label!r}, "
+                raise ValueError(f"{path} and {seen[which]} are the same evaluation ({which[1]}: row {label!r}, "
                                  f"eval seed {result.eval['seed']}): give each eval seed of a row once")
             seen[which] = path
             rows.setdefault(label, []).append(result)
