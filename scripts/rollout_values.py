@@ -3,9 +3,9 @@
 MAPPO's rollout needs the actor to act; the critic's values are only read
 once the rollout is over (advantages). `piloc.train.mappo` therefore runs the
 critic after the rollout on several stored steps at once
-(`mappo.rollout_values`). This plays the same rollouts both ways, alternating
-within one process so that both see the same machine state, and prints the
-median forward time per rollout of each:
+(`mappo.rollout_values`). This plays rollouts of one environment stream,
+alternating the two ways within one process so that both see the same machine
+state, and prints the median forward time per rollout of each:
 
     python scripts/rollout_values.py --rollouts 12
 

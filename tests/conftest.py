@@ -10,40 +10,52 @@ Naming the file on the command line still runs it in-process
 (``bash run.sh test tests/test_sim_launch.py``); ``PILOC_LAUNCH_TESTS_HERE=1``
 collects it with the rest, as the child does.
 
-**A test whose pytest-xdist worker crashes runs once more, in a fresh
-worker.** Taichi 1.7.4 has segfaulted inside a kernel launch, rarely (about
-one suite run in four on the 2-core CI machine), on the default launch path
-too, always in a worker that had compiled many kernels for other tests'
-world shapes, and never in the crashed test run again alone. Only a crash
-of the worker process is retried, never a failed assertion or error, and
-only once: a test that crashes its fresh worker too fails. The end of the
-run lists every test that was retried, so a crash never goes unseen.
+**A test whose pytest-xdist worker crashes runs once more, alone, in a
+fresh process.** Taichi 1.7.4 has segfaulted inside a kernel launch, rarely
+(about one suite run in four on the 2-core CI machine), on the default
+launch path too, always in a worker that had compiled many kernels for other
+tests' world shapes, and never in the crashed test run again alone. Handing
+the test back to xdist's scheduler is not "alone": on 2026-12-22 a retried
+test went to another long-lived worker and crashed that one too. So the
+controller runs it itself with ``python -m pytest NODEID`` in a new process
+(no xdist, no other test) and reports that run's outcome, its output
+attached when it fails. Only a crash of the worker process is retried, never
+a failed assertion or error, and only once. The end of the run lists every
+test that was retried, so a crash never goes unseen.
 """
 
 import os
+import subprocess
+import sys
 
 import pytest
 
 collect_ignore = [] if os.environ.get("PILOC_LAUNCH_TESTS_HERE") == "1" else ["test_sim_launch.py"]
 
-#: Node ids of tests whose worker crashed once and that were sent to a fresh worker.
+#: Node ids of tests whose worker crashed and that ran again alone.
 _retried_after_crash: list[str] = []
 
 
 @pytest.hookimpl(optionalhook=True)  # a pytest-xdist hook: absent when xdist is not installed
 def pytest_handlecrashitem(crashitem, report, sched):
-    """pytest-xdist's hook for a test whose worker died: run it again once (module doc)."""
-    if crashitem in _retried_after_crash:
-        return None  # the second crash: the report stays a failure
+    """pytest-xdist's hook for a test whose worker died: run it again, alone, in a fresh process (module doc)."""
     _retried_after_crash.append(crashitem)
-    sched.mark_test_pending(crashitem)
-    report.outcome = "rerun"
+    alone = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider",
+                            crashitem], cwd=sched.config.rootpath, capture_output=True, text=True)
+    report.when = "call"
+    if alone.returncode == 0:
+        report.outcome, report.longrepr = "passed", None
+    else:
+        report.outcome = "failed"
+        report.longrepr = (f"{report.longrepr}\n\nRun again alone in a fresh process, it failed too "
+                           f"(exit code {alone.returncode}):\n{alone.stdout[-6000:]}{alone.stderr[-3000:]}")
     return True
 
 
 def pytest_report_teststatus(report):
-    if report.outcome == "rerun":
-        return "retried after a worker crash", "R", ("RETRIED AFTER A WORKER CRASH", {"yellow": True})
+    if report.nodeid in _retried_after_crash and report.when == "call" and report.outcome == "passed":
+        # Counted as passed, shown as R, and listed at the end.
+        return "passed", "R", ("PASSED ALONE AFTER A WORKER CRASH", {"yellow": True})
     return None
 
 
@@ -51,4 +63,5 @@ def pytest_terminal_summary(terminalreporter):
     if _retried_after_crash:
         terminalreporter.section("tests retried after their pytest-xdist worker crashed", sep="=", yellow=True)
         for nodeid in _retried_after_crash:
-            terminalreporter.line(f"{nodeid}: its worker crashed; it ran again in a fresh worker (its result above)")
+            terminalreporter.line(f"{nodeid}: its worker crashed; it ran again alone in a fresh process "
+                                  "(its result above)")

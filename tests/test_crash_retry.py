@@ -1,4 +1,4 @@
-"""The suite's crash rule (tests/conftest.py): a test whose xdist worker crashes runs once more; nothing else does."""
+"""The suite's crash rule (tests/conftest.py): a test whose xdist worker crashes runs once more, alone; nothing else does."""
 
 import shutil
 import subprocess
@@ -18,6 +18,10 @@ def test_crashes_the_first_time():
 
 def test_always_crashes():
     os.kill(os.getpid(), signal.SIGSEGV)
+
+def test_crashes_in_any_xdist_worker():
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        os.kill(os.getpid(), signal.SIGSEGV)
 
 FAILS = pathlib.Path(__file__).with_name("failures")
 
@@ -45,15 +49,25 @@ def test_a_test_whose_worker_crashes_once_passes_on_its_second_run_and_is_listed
     run, _ = probe
     code, out = run("test_crashes_the_first_time")
     assert code == 0, out
-    assert "1 passed, 1 retried after a worker crash" in out
-    assert "test_probe.py::test_crashes_the_first_time: its worker crashed; it ran again" in out
+    assert "1 passed" in out and "failed" not in out
+    assert "test_probe.py::test_crashes_the_first_time: its worker crashed; it ran again alone" in out
 
 
-def test_a_test_that_crashes_its_fresh_worker_too_fails(probe):
+def test_the_second_run_is_outside_every_xdist_worker(probe):
+    """A retried test handed back to xdist could land on another worker that crashes too (2026-12-22)."""
+    run, _ = probe
+    code, out = run("test_crashes_in_any_xdist_worker")
+    assert code == 0, out
+    assert "1 passed" in out and "test_crashes_in_any_xdist_worker: its worker crashed; it ran again alone" in out
+
+
+def test_a_test_that_crashes_again_alone_fails(probe):
     run, _ = probe
     code, out = run("test_always_crashes")
     assert code == 1, out
-    assert "FAILED test_probe.py::test_always_crashes" in out and "1 retried after a worker crash" in out
+    assert "FAILED test_probe.py::test_always_crashes" in out
+    assert "Run again alone in a fresh process, it failed too" in out
+    assert "test_probe.py::test_always_crashes: its worker crashed; it ran again alone" in out
 
 
 def test_a_failed_assertion_is_never_run_again(probe):

@@ -13,8 +13,8 @@ SETTINGS = {"split": "test", "n_agents": 2, "n_targets": 6, "max_steps": 250, "c
 def result(success, steps, env_seeds=None, **settings):
     """An EvalResult holding only what pairing reads: one episode per scenario, maps 0..n-1."""
     n = len(success)
-    episodes = {"map_id": list(range(n)), "env_seed": list(env_seeds or range(100, 100 + n)),
-                "success": list(success), "steps": list(steps)}
+    episodes = {"map_id": list(range(n)), "map_name": [f"map{i}" for i in range(n)],
+                "env_seed": list(env_seeds or range(100, 100 + n)), "success": list(success), "steps": list(steps)}
     return EvalResult("piloc", "p", dict(SETTINGS, **settings), {}, episodes, {}, 0.0)
 
 
@@ -60,8 +60,10 @@ def test_several_training_seeds_average_per_scenario_and_use_the_normal_test():
     assert difference.sr.value == pytest.approx(8 / 12 - 3 / 4)
     assert difference.won == pytest.approx(1.0) and difference.lost == pytest.approx(1 / 3 + 1)
     assert difference.sr.value == pytest.approx((difference.won - difference.lost) / 4)
-    assert difference.test == "normal" and 0.0 < difference.p_value <= 1.0
+    assert difference.test == "normal"
     assert difference.sr.low < difference.sr.value < difference.sr.high
+    # The normal test's p agrees with its interval: the interval holds 0, so p > 0.05.
+    assert difference.sr.low < 0.0 < difference.sr.high and difference.p_value > 0.05
 
 
 def test_only_the_same_scenarios_are_paired():
@@ -100,14 +102,32 @@ def test_the_comparison_and_the_paired_command_agree_across_results_folders(tmp_
         random_row["metrics"]["SR"]["value"] - rows["Frontier"]["metrics"]["SR"]["value"])
     assert random_row["paired"]["reference"] == "Frontier" and rows["Frontier"]["paired"] is None
 
-    pooled = read_runs([first, second])
-    assert sorted(result.eval["seed"] for result in pooled["Frontier"]) == [0, 1]
+    # The command on the comparison's own folder gives the comparison's own numbers.
+    alone, copies = read_runs([first])
+    assert copies == 0
+    from piloc.eval.paired import paired_difference
+
+    again = paired_difference(alone["random"], alone["Frontier"])
+    recorded = random_row["paired"]
+    assert again.sr.value == pytest.approx(recorded["SR"]["value"])
+    assert again.steps.value == pytest.approx(recorded["AS"]["value"])
+    assert (again.won, again.lost, again.test) == (recorded["won"], recorded["lost"], recorded["test"])
+
+    pooled, copies = read_runs([first, second])
+    assert copies == 0 and sorted(result.eval["seed"] for result in pooled["Frontier"]) == [0, 1]
     table = paired_table(pooled, "Frontier")
     assert "| random | 2 | 6 |" in table and "| Frontier |" not in table
     assert piloc("paired", str(first), str(second), "--out", str(tmp_path / "paired.md")) == 0
     assert (tmp_path / "paired.md").read_text().count("| random |") == 1
-    with pytest.raises(ValueError, match="same evaluation"):
-        read_runs([first, first])
+    # The same folder twice: every evaluation is an exact copy, counted once.
+    twice, copies = read_runs([first, first])
+    assert copies == sum(len(results) for results in alone.values())
+    assert {label: len(results) for label, results in twice.items()} == \
+        {label: len(results) for label, results in alone.items()}
+    (first / "runs" / "broken").mkdir()
+    (first / "runs" / "broken" / "results.json").write_text("{}")
+    with pytest.raises(ValueError, match="broken/results.json is not an evaluation"):
+        read_runs([first])
     with pytest.raises(ValueError, match="no row 'PILOC'"):
         paired_table(pooled, "PILOC")
     with pytest.raises(FileNotFoundError, match="holds no runs"):
@@ -140,8 +160,9 @@ def test_the_ablation_pairs_each_trained_variant_with_the_full_model_and_the_pai
     rows = {row["variant"]: row for row in json.loads((out / "results.json").read_text())["rows"]}
     assert rows["piloc-com"]["paired_against_full"]["scenarios"] == 3
     assert rows["piloc-ph"]["paired_against_full"] is None and rows["piloc"]["paired_against_full"] is None
-    pooled = read_runs([out])
-    assert len(pooled["piloc learned"]) == 2, "both training seeds of the full model, not refused as duplicates"
+    pooled, copies = read_runs([out])
+    # The same file twice under the full model plays the very same episodes: one exact copy, counted once.
+    assert copies == 1 and len(pooled["piloc learned"]) == 1
     assert "| piloc-com learned | 1 | 3 |" in paired_table(pooled, "piloc learned")
 
 
@@ -158,3 +179,29 @@ def test_a_row_without_shared_scenarios_gets_a_dash_not_an_error():
     rows, data = paired_rows(summaries, ["Frontier", "other", "same"], "Frontier")
     assert rows[0][:2] == ["other", "0 (other scenarios)"] and "other" not in data
     assert rows[1][0] == "same" and data["same"]["won"] == 1
+
+
+def test_the_normal_test_does_not_claim_certainty_without_spread():
+    from piloc.eval.paired import normal_test
+
+    # Two scenarios, each +1/3 (computed two ways, 1e-17 apart): no spread, so the sign test decides.
+    differences = [1 / 3 - 0.0, 1.0 - 2 / 3]
+    assert normal_test(differences) == pytest.approx(sign_test(2, 0)) == pytest.approx(0.5)
+    assert normal_test([0.0, 0.0, 0.0]) == 1.0
+    assert normal_test([1 / 3, -1 / 3, 0.0]) == pytest.approx(1.0)
+    assert normal_test([1.0, 1 / 3, 2 / 3, 1.0, 1 / 3] * 20) < 0.001
+
+
+def test_a_paired_command_row_without_shared_scenarios_gets_dashes():
+    from piloc.studies.paired import paired_table
+
+    rows = {"Frontier": [result([1, 0], [40, 250])], "bigger team": [result([1, 1], [30, 30], n_agents=3)]}
+    assert "| bigger team | 1 | 0 (other scenarios) | — |" in paired_table(rows, "Frontier")
+
+
+def test_other_map_pools_do_not_pair():
+    method = result([1, 1], [30, 30])
+    other_pool = result([0, 0], [250, 250])
+    other_pool.episodes["map_name"] = ["elsewhere0", "elsewhere1"]
+    with pytest.raises(ValueError, match="no scenario in common"):
+        paired_difference([method], [other_pool])

@@ -17,7 +17,8 @@ EXPERIMENTS = (comparison, ablation, scalability, comm_sweep, paired)
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Add ``piloc experiment ...`` to the top-level ``subparsers``."""
     parser = subparsers.add_parser("experiment", help="run a paper experiment (comparison, ablation, scalability) "
-                                                      "or the comm sweep; writes results.md and plots",
+                                                      "or the comm sweep, writing results.md and plots; or pair "
+                                                      "rows of results folders (paired)",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     experiments = parser.add_subparsers(dest="experiment_name", metavar="EXPERIMENT")
     experiments.required = True

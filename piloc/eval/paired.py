@@ -16,18 +16,26 @@ episodes of a method with those of a reference by scenario and reports:
 * **won / lost**: pairs of one episode of the method and one of the
   reference on the same scenario where only the method's / only the
   reference's succeeded (with one episode each, the scenarios where they
-  disagree). The SR difference is ``(won - lost) / pairs``.
+  disagree), scaled to one pair a scenario, so the SR difference is
+  ``(won - lost) / scenarios``.
 * **p**, two-sided, of "no difference": with one episode of each per
   scenario, McNemar's exact test (the sign test on won against lost);
   otherwise (several training seeds, say) the normal test of the mean of the
-  ``d_s``, the same statistic as the interval. A small p says the methods
-  differ; a large one says these scenarios cannot tell them apart.
+  ``d_s``, the same statistic as the interval, or, when every ``d_s`` that
+  is not 0 has the same size (no spread to estimate), the sign test on how
+  many are above and below 0. A small p says the methods differ; a large
+  one says these scenarios cannot tell them apart. With only a handful of
+  scenarios where the two disagree, read p rather than the interval: the
+  interval is the normal approximation, too narrow for a few disagreements
+  (5 won and 0 lost in 1,000 give an interval above 0 beside McNemar's
+  p = 0.0625).
 * **AS difference**: the same paired mean of the steps (a failure counts as
   ``max_steps``, as AS counts it).
 
 A scenario is identified by the evaluation settings that draw and play it
-(split, agents, targets, step limit) and its map and environment seed, so
-only episodes of the very same scenario are paired.
+(split, agents, targets, step limit), its map (index and name, so folders
+evaluated on other map pools do not pair) and its environment seed, so only
+episodes of the very same scenario are paired.
 """
 
 from __future__ import annotations
@@ -108,7 +116,9 @@ def sign_test(better: int, worse: int) -> float:
 def scenario_keys(result) -> list[tuple]:
     """The scenario of every episode of an :class:`~piloc.eval.runner.EvalResult` (module doc)."""
     settings = tuple(result.eval[name] for name in SCENARIO_SETTINGS)
-    return [settings + (int(m), int(s)) for m, s in zip(result.episodes["map_id"], result.episodes["env_seed"])]
+    episodes = result.episodes
+    names = episodes.get("map_name") or [None] * len(episodes["map_id"])
+    return [settings + (int(m), name, int(s)) for m, name, s in zip(episodes["map_id"], names, episodes["env_seed"])]
 
 
 def per_scenario(results: Sequence) -> dict[tuple, tuple[float, float, int]]:
@@ -150,13 +160,25 @@ def paired_difference(method: Sequence, reference: Sequence, confidence: float =
                             normal_test(success_gap), "normal")
 
 
+#: Differences closer to 0 than this count as 0 (1/3 - 1/3 leaves about 1e-17).
+TOLERANCE = 1e-9
+
+
 def normal_test(differences: np.ndarray) -> float:
-    """Two-sided p of a zero mean for ``differences``, by the normal approximation (1.0 when they are all equal)."""
+    """Two-sided p of a zero mean for ``differences``, by the normal approximation.
+
+    When the non-zero differences all have one size, there is no spread to
+    estimate the mean's error from (a normal test would report certainty), so
+    the sign test on how many lie above and below 0 decides instead.
+    """
+    differences = np.asarray(differences, dtype=np.float64)
+    nonzero = differences[np.abs(differences) > TOLERANCE]
+    if len(nonzero) == 0:
+        return 1.0
+    if np.ptp(np.abs(nonzero)) <= TOLERANCE:
+        return sign_test(int((nonzero > 0).sum()), int((nonzero < 0).sum()))
     n = len(differences)
-    spread = float(np.std(differences, ddof=1)) if n > 1 else 0.0
-    if spread == 0.0:
-        return 1.0 if float(np.mean(differences)) == 0.0 or n < 2 else 0.0
-    z = abs(float(np.mean(differences))) / (spread / math.sqrt(n))
+    z = abs(float(differences.mean())) / (float(differences.std(ddof=1)) / math.sqrt(n))
     return 2.0 * (1.0 - NormalDist().cdf(z))
 
 

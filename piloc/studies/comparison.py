@@ -268,7 +268,8 @@ def paired_text(reference: str, level: int = 95) -> str:
             "scenario; scaled to one pair a scenario) where only the row's / only "
             f"{reference}'s episode succeeded; and p of no SR difference (McNemar's exact test when both have one "
             "episode a scenario, else the normal test of the mean difference): a p above 0.05 means these "
-            "scenarios cannot tell the two apart.")
+            "scenarios cannot tell the two apart. With only a handful of scenarios where the two disagree, read p "
+            "rather than the interval, a normal approximation that is too narrow there.")
 
 
 def loader_available() -> bool:

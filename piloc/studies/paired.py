@@ -13,8 +13,9 @@ labels joined, such as ``piloc-ph learned`` for the ablation::
     piloc experiment comparison --first-seed 4 --seeds 8 --out results/b
     piloc experiment paired results/a results/b --reference Frontier
 
-No evaluation is rerun. The same evaluation (row, training seed and eval
-seed) found in two folders is refused rather than counted twice.
+No evaluation is rerun. An exact copy of an evaluation (the same row, eval
+seed and episodes, such as Frontier beside two comparisons) is counted once.
+A row that shares no scenario with the reference gets dashes.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import argparse
 import json
 from pathlib import Path
 
-from piloc.eval.paired import HEADERS, paired_difference
+from piloc.eval.paired import HEADERS, paired_difference, scenario_keys
 from piloc.eval.runner import EvalResult
 from piloc.studies.report import markdown_table
 
@@ -38,54 +39,78 @@ def row_name(labels: dict) -> str:
     return " ".join(str(value) for key, value in labels.items() if key not in NOT_ROW_LABELS)
 
 
-def read_runs(folders) -> dict[str, list[EvalResult]]:
-    """Row label -> the evaluations of that row in ``folders`` (each a results folder with ``runs/*/results.json``).
+def read_runs(folders) -> tuple[dict[str, list[EvalResult]], int]:
+    """The evaluations in ``folders`` (results folders with ``runs/*/results.json``) by row, and the copies left out.
 
+    An exact copy (the same row and eval seed with the very same episodes: the
+    same folder given twice, or one policy file evaluated in two folders, such
+    as Frontier beside two different comparisons) is counted once; anything
+    else is pooled into its row.
+
+    Returns:
+        (row label -> its evaluations, how many copies were left out).
     Raises:
         FileNotFoundError: a folder holds no evaluation.
-        ValueError: an evaluation has no row label, or the same one is in two places.
+        ValueError: a file is not an evaluation an experiment command wrote.
     """
     rows: dict[str, list[EvalResult]] = {}
-    seen: dict[tuple[str, str], Path] = {}
+    kept: set[tuple] = set()
+    copies = 0
     for folder in folders:
         files = sorted(Path(folder).glob("runs/*/results.json"))
         if not files:
             raise FileNotFoundError(f"{folder} holds no runs/*/results.json: give the --out folder of a "
                                     "piloc experiment command")
         for path in files:
-            result = EvalResult.from_dict(json.loads(path.read_text()))
+            result = read_result(path)
             label = row_name(result.labels)
             if not label:
                 raise ValueError(f"{path} has no row labels: it was not written by a piloc experiment command")
-            # Within a row, the run's key tells its training seed and eval seed apart (piloc-t2-s5).
-            which = (label, result.labels.get("key", path.parent.name))
-            if which in seen:
-                raise ValueError(f"{path} and {seen[which]} are the same evaluation ({which[1]}: row {label!r}, "
-                                 f"eval seed {result.eval['seed']}): give each eval seed of a row once")
-            seen[which] = path
+            fingerprint = (label, result.eval["seed"], tuple(scenario_keys(result)),
+                           tuple(map(bool, result.episodes["success"])), tuple(map(int, result.episodes["steps"])))
+            if fingerprint in kept:
+                copies += 1
+                continue
+            kept.add(fingerprint)
             rows.setdefault(label, []).append(result)
-    return rows
+    return rows, copies
+
+
+def read_result(path: Path) -> EvalResult:
+    """One evaluation's ``results.json``, with an error that names the file when it is not one."""
+    try:
+        return EvalResult.from_dict(json.loads(path.read_text()))
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise ValueError(f"{path} is not an evaluation's results.json ({type(error).__name__}: {error}); "
+                         "give the --out folders of piloc experiment commands") from error
 
 
 def paired_table(rows: dict[str, list[EvalResult]], reference: str) -> str:
-    """The markdown table of every row but ``reference`` against it."""
+    """The markdown table of every row but ``reference`` against it; a row with no scenario in common gets dashes."""
     if reference not in rows:
         raise ValueError(f"no row {reference!r} in these folders; their rows are: {', '.join(rows)}")
     against = rows[reference]
     confidence = float(against[0].eval["confidence"])
     lines = []
     for label, results in rows.items():
-        if label != reference:
-            lines.append([label, str(len(results)), *paired_difference(results, against, confidence).cells()])
+        if label == reference:
+            continue
+        try:
+            cells = paired_difference(results, against, confidence).cells()
+        except ValueError:
+            cells = ["0 (other scenarios)"] + ["—"] * (len(HEADERS) - 1)
+        lines.append([label, str(len(results)), *cells])
     return markdown_table(["row", "evaluations", *HEADERS], lines)
 
 
 def run(args: argparse.Namespace) -> int:
-    rows = read_runs(args.folders)
+    rows, copies = read_runs(args.folders)
     table = paired_table(rows, args.reference)
     seeds = sorted({result.eval["seed"] for result in rows[args.reference]})
     print(f"Against {args.reference} (eval seeds {', '.join(map(str, seeds))}), scenario by scenario:")
     print(table)
+    if copies:
+        print(f"left out {copies} exact copies of evaluations already read (same row, eval seed and episodes)")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(f"Against {args.reference}, eval seeds {seeds}:\n\n{table}\n")
