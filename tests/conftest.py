@@ -40,8 +40,10 @@ _retried_after_crash: list[str] = []
 def pytest_handlecrashitem(crashitem, report, sched):
     """pytest-xdist's hook for a test whose worker died: run it again, alone, in a fresh process (module doc)."""
     _retried_after_crash.append(crashitem)
+    # Not an xdist worker: drop the variables that would say it is (a suite run inside a worker passes them on).
+    environment = {key: value for key, value in os.environ.items() if not key.startswith("PYTEST_XDIST")}
     alone = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider",
-                            crashitem], cwd=sched.config.rootpath, capture_output=True, text=True)
+                            crashitem], cwd=sched.config.rootpath, capture_output=True, text=True, env=environment)
     report.when = "call"
     if alone.returncode == 0:
         report.outcome, report.longrepr = "passed", None
