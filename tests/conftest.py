@@ -1,9 +1,10 @@
 """Collection and crash rules for the suite.
 
 ``test_sim_launch.py`` exercises the opt-in bound launch path
-(``PILOC_BOUND_LAUNCH=1``, :mod:`piloc.sim.launch`), which is known to
-segfault, rarely, in a process that has compiled many world shapes; a
-segfault takes the whole pytest worker with it. So the suite does not
+(``PILOC_BOUND_LAUNCH=1``, :mod:`piloc.sim.launch`), which was seen to
+segfault, rarely, in a process that had compiled many world shapes (most
+likely the SNode-tree limit below); a segfault takes the whole pytest
+worker with it. So the suite does not
 collect that module into its workers: ``test_sim_launch_process.py`` runs
 it with pytest in a fresh child process and asserts that all of it passed.
 Naming the file on the command line still runs it in-process
@@ -11,17 +12,21 @@ Naming the file on the command line still runs it in-process
 collects it with the rest, as the child does.
 
 **A test whose pytest-xdist worker crashes runs once more, alone, in a
-fresh process.** Taichi 1.7.4 has segfaulted inside a kernel launch, rarely
-(about one suite run in four on the 2-core CI machine), on the default
-launch path too, always in a worker that had compiled many kernels for other
-tests' world shapes, and never in the crashed test run again alone. Handing
-the test back to xdist's scheduler is not "alone": on 2026-12-22 a retried
-test went to another long-lived worker and crashed that one too. So the
-controller runs it itself with ``python -m pytest NODEID`` in a new process
-(no xdist, no other test) and reports that run's outcome, its output
-attached when it fails. Only a crash of the worker process is retried, never
-a failed assertion or error, and only once. The end of the run lists every
-test that was retried, so a crash never goes unseen.
+fresh process.** Taichi 1.7.4 segfaulted inside a kernel launch in about
+one suite run in four on the 2-core CI machine, always in a worker that had
+compiled kernels for many other tests' world shapes. The cause, found on
+2026-12-22: every shape allocated five lookup fields, each one of the
+process's 512 SNode trees, and Taichi crashes on the 513th
+(``tests/test_sim_backend.py``). Shapes now share their tables
+(``piloc.sim.backend.constant_field``), so a worker holds a handful of
+trees; the retry stays as the net for any other crash. Handing the test
+back to xdist's scheduler is not "alone": a retried test once went to
+another long-lived worker and crashed that one too. So the controller runs
+it itself with ``python -m pytest NODEID`` in a new process (no xdist, no
+other test) and reports that run's outcome, its output attached when it
+fails. Only a crash of the worker process is retried, never a failed
+assertion or error, and only once. The end of the run lists every test
+that was retried, so a crash never goes unseen.
 """
 
 import os

@@ -7,6 +7,7 @@ import sys
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
+import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 import torch  # noqa: E402
 
@@ -136,3 +137,54 @@ def compiled(what: str, key: tuple, build):
     if cache_key not in _COMPILED:
         _COMPILED[cache_key] = build()
     return _COMPILED[cache_key]
+
+
+#: SNode trees a Taichi 1.7 process holds at most. Every field allocated after
+#: a kernel has run becomes a tree of its own; with Taichi 1.7.4 on the CPU
+#: the 513th crashes the process (a segmentation fault inside the next
+#: launch, not Taichi's "supports up to 512 snode trees" error), measured by
+#: ``tests/test_sim_backend.py``'s child process.
+SNODE_TREE_LIMIT = 512
+
+#: The lookup tables of this process in Taichi fields: (dtype, shape, bytes) -> field.
+_CONSTANT_FIELDS: dict = {}
+
+
+def snode_trees() -> int:
+    """How many SNode trees (field allocations) this process's Taichi program holds."""
+    from taichi.lang import impl
+
+    return impl.get_runtime().prog.get_snode_tree_size()
+
+
+def constant_field(values: np.ndarray, dtype):
+    """A Taichi field holding ``values``, one per distinct content in the process.
+
+    Kernels of every world shape read small constant tables (line of sight,
+    mark codes) from fields. Each field costs one of the process's
+    :data:`SNODE_TREE_LIMIT` SNode trees, so a process that builds many
+    shapes (a test run, a sweep over world sizes) would reach the limit if
+    every shape had its own; shapes with the same view radius and time-mark
+    settings share one table each here.
+
+    Args:
+        values: the table, any shape; never written afterwards.
+        dtype: the field's Taichi dtype, matching ``values``' kind.
+    Raises:
+        RuntimeError: before the allocation that would pass the limit, which
+            would otherwise crash the process.
+    """
+    values = np.ascontiguousarray(values)
+    key = (str(dtype), values.dtype.str, values.shape, values.tobytes())
+    field = _CONSTANT_FIELDS.get(key)
+    if field is None:
+        if snode_trees() >= SNODE_TREE_LIMIT:
+            raise RuntimeError(
+                f"this process holds {snode_trees()} Taichi SNode trees, Taichi's limit; one more field would "
+                f"crash it (Taichi {'.'.join(map(str, ti.__version__))} segfaults past {SNODE_TREE_LIMIT}). "
+                f"piloc's own tables hold {len(_CONSTANT_FIELDS)} of them; allocate fewer Taichi fields in this "
+                "process or run the rest in a new one")
+        field = ti.field(dtype, shape=values.shape)
+        field.from_numpy(values)
+        _CONSTANT_FIELDS[key] = field
+    return field

@@ -33,7 +33,9 @@ The same phases are arranged for speed:
 * Shapes and settings are compile-time constants: :func:`build_kernels` is
   called once per world shape, so loops over agents unroll and every
   constant folds. Small constant tables (line of sight, mark codes) live in
-  Taichi fields rather than arguments. The simulator checks every argument
+  Taichi fields rather than arguments, one field per distinct table in the
+  process (each field is one of Taichi's 512 SNode trees a process, which
+  a sweep over shapes would use up otherwise). The simulator checks every argument
   once (``piloc.sim.launch``), so a launch costs about 80 us, not 20 us
   per tensor argument.
 * One ``step`` kernel runs the phases it is asked for: the move (agent

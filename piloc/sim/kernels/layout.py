@@ -11,6 +11,7 @@ import numpy as np
 import taichi as ti
 
 from piloc.sim import hashing
+from piloc.sim.backend import constant_field
 
 # Column indices of the packed layouts.
 ENV_MAP, ENV_SEED, ENV_EPISODE, ENV_T, ENV_SYNCED, ENV_FOUND, ENV_LINKS, ENV_END = range(8)
@@ -95,12 +96,11 @@ def build(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes: np.nda
     WALK = hashing.PURPOSE_TARGET_WALK << 16
     MAP = hashing.PURPOSE_MAP << 16
 
-    sight_field = ti.field(ti.i32, shape=sight.shape)
-    sight_field.from_numpy(sight)
-    index_field = ti.field(ti.i32, shape=sight_index.shape)
-    index_field.from_numpy(sight_index)
-    mark_field = ti.field(ti.u8, shape=mark_codes.shape)
-    mark_field.from_numpy(mark_codes)
+    # Shared with every other shape of the same tables (each field is one of
+    # the process's few SNode trees, piloc.sim.backend.constant_field).
+    sight_field = constant_field(sight, ti.i32)
+    index_field = constant_field(sight_index, ti.i32)
+    mark_field = constant_field(mark_codes, ti.u8)
 
     @ti.func
     def is_free(pool: ti.template(), m, row, col) -> ti.i32:
@@ -128,10 +128,8 @@ def build(config, sight: np.ndarray, sight_index: np.ndarray, mark_codes: np.nda
     MASK_WORDS = masks.words
     USE_MASKS = MASK_WORDS <= 8
     DOMAIN = len(masks.domain)
-    domain_field = ti.field(ti.i32, shape=masks.domain.shape)
-    domain_field.from_numpy(masks.domain)
-    ray_field = ti.field(ti.u32, shape=masks.rays.shape)
-    ray_field.from_numpy(masks.rays)
+    domain_field = constant_field(masks.domain, ti.i32)
+    ray_field = constant_field(masks.rays, ti.u32)
 
     @ti.func
     def blocked_cells(pool: ti.template(), m, row, col):
