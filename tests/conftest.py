@@ -2,9 +2,8 @@
 
 ``test_sim_launch.py`` exercises the opt-in bound launch path
 (``PILOC_BOUND_LAUNCH=1``, :mod:`piloc.sim.launch`), which was seen to
-segfault, rarely, in a process that had compiled many world shapes (most
-likely the SNode-tree limit below); a segfault takes the whole pytest
-worker with it. So the suite does not
+segfault, rarely, in a process that had compiled many world shapes; a
+segfault takes the whole pytest worker with it. So the suite does not
 collect that module into its workers: ``test_sim_launch_process.py`` runs
 it with pytest in a fresh child process and asserts that all of it passed.
 Naming the file on the command line still runs it in-process
@@ -14,12 +13,11 @@ collects it with the rest, as the child does.
 **A test whose pytest-xdist worker crashes runs once more, alone, in a
 fresh process.** Taichi 1.7.4 segfaulted inside a kernel launch in about
 one suite run in four on the 2-core CI machine, always in a worker that had
-compiled kernels for many other tests' world shapes. The cause, found on
-2026-12-22: every shape allocated five lookup fields, each one of the
-process's 512 SNode trees, and Taichi crashes on the 513th
-(``tests/test_sim_backend.py``). Shapes now share their tables
-(``piloc.sim.backend.constant_field``), so a worker holds a handful of
-trees; the retry stays as the net for any other crash. Handing the test
+compiled kernels for many other tests' world shapes; the test never
+crashed again run alone. Its cause is not known. It is not Taichi's limit
+of 512 SNode trees a process (``tests/test_sim_backend.py``): a worker
+builds 13-20 world shapes in a suite run, which took at most 100 trees
+before their tables came to be shared (2026-12-22) and 13-18 since. Handing the test
 back to xdist's scheduler is not "alone": a retried test once went to
 another long-lived worker and crashed that one too. So the controller runs
 it itself with ``python -m pytest NODEID`` in a new process (no xdist, no

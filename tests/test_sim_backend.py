@@ -72,8 +72,8 @@ def test_constant_field_shares_equal_tables_and_keeps_distinct_ones_apart():
 
 def test_worlds_differing_in_shape_but_not_in_sight_add_no_trees():
     n_shapes = 3
-    # Before the tables were shared, every shape took five trees, and a test
-    # run or sweep that built about a hundred shapes in one process crashed.
+    # Before the tables were shared, every shape took five trees, so the
+    # 103rd shape built in one process (a sweep over world sizes) crashed it.
     result = run_child(f"""
         import numpy as np, torch
         from piloc.sim.backend import snode_trees, start_taichi

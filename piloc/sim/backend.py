@@ -141,8 +141,8 @@ def compiled(what: str, key: tuple, build):
 
 #: SNode trees a Taichi 1.7 process holds at most. Every field allocated after
 #: a kernel has run becomes a tree of its own; with Taichi 1.7.4 on the CPU
-#: the 513th crashes the process (a segmentation fault inside the next
-#: launch, not Taichi's "supports up to 512 snode trees" error), measured by
+#: the 513th crashes the process (a segmentation fault, not Taichi's
+#: "supports up to 512 snode trees" error), measured by
 #: ``tests/test_sim_backend.py``'s child process.
 SNODE_TREE_LIMIT = 512
 
@@ -163,8 +163,8 @@ def constant_field(values: np.ndarray, dtype):
     Kernels of every world shape read small constant tables (line of sight,
     mark codes) from fields. Each field costs one of the process's
     :data:`SNODE_TREE_LIMIT` SNode trees, so a process that builds many
-    shapes (a test run, a sweep over world sizes) would reach the limit if
-    every shape had its own; shapes with the same view radius and time-mark
+    shapes (a sweep over world sizes) would reach the limit if every shape
+    had its own (five a shape: the 103rd shape crashed); shapes with the same view radius and time-mark
     settings share one table each here.
 
     Args:

@@ -15,11 +15,10 @@ taichi 1.7.4. It is **off by default**: in test runs that compile many
 world shapes in one process it crashed the process (a segmentation fault
 inside Taichi's launch) three times in about twenty runs, and a crash cannot
 be caught and fallen back from; in single-shape training runs it never
-did. The public path later crashed the same way, and the cause found on
-2026-12-22 is Taichi's limit of 512 SNode trees a process (every shape then
-took five for its lookup tables; they are shared now,
-``piloc.sim.backend.constant_field``), so the bound path was most likely
-never at fault; it stays off until runs with it on have shown that.
+did. The public path has since crashed the same way, rarely, in test
+workers (cause unknown; ``tests/conftest.py``), and one whole suite run
+with bound launches on (2026-12-22) crashed nowhere, so the bound path may
+well not be at fault; it stays off until more runs have shown that.
 ``PILOC_BOUND_LAUNCH=1`` turns it on, guarded three ways:
 
 * it binds only under exactly that Taichi version (:data:`BOUND_TAICHI_VERSION`);

@@ -58,6 +58,7 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _COMMON = ("train.total_env_steps=200000", "train.time_limit_minutes=20", "train.torch_threads=1")
 #: Table 1's PILOC seeds, paper model and IPPO: an hour each, three runs side by side, one thread each.
 _HEADLINE = ("train.time_limit_minutes=60", "train.total_env_steps=100000000", "train.torch_threads=1")
+#: The ablation's six files and the 3 to 5 agent files: 20 minutes each, three side by side.
 _ABLATION = ("train.time_limit_minutes=20", "train.total_env_steps=100000000", "train.torch_threads=1")
 #: Presets: the training runs behind each of the paper's tables, named as
 #: :mod:`piloc.studies.shipped` expects, with the budgets the shipped files had.
@@ -80,8 +81,7 @@ PRESETS: dict[str, list[tuple[str, str, tuple[str, ...]]]] = {
         ("piloc-ablation-seed3", "piloc", ("train.seed=3", *_ABLATION)),
     ],
     "scalability": [
-        (f"piloc-{n}agents", "piloc", (f"world.n_agents={n}", "train.seed=1",
-                                       f"train.total_env_steps={-(-400000 // n)}", *_COMMON[1:]))
+        (f"piloc-{n}agents", "piloc", (f"world.n_agents={n}", "train.seed=1", *_ABLATION))
         for n in (3, 4, 5)
     ],
 }
