@@ -14,10 +14,15 @@ collects it with the rest, as the child does.
 fresh process.** Taichi 1.7.4 segfaulted inside a kernel launch in about
 one suite run in four on the 2-core CI machine, always in a worker that had
 compiled kernels for many other tests' world shapes; the test never
-crashed again run alone. Its cause is not known. It is not Taichi's limit
-of 512 SNode trees a process (``tests/test_sim_backend.py``): a worker
-builds 13-20 world shapes in a suite run, which took at most 100 trees
-before their tables came to be shared (2026-12-22) and 13-18 since. Handing the test
+crashed again run alone. A likely cause was found on 2026-12-22: the
+sensing kernel read the row before its line-of-sight tables (index -1)
+whenever a target stood in the square around an agent but outside its
+view, because Taichi's ``and`` evaluates both sides; under Taichi's bounds
+checks (``TI_DEBUG=1``) 70 of 172 simulator tests failed on it. Fixed, and
+``tests/test_kernel_bounds.py`` runs real commands under those checks.
+Whether it was the only cause, runs without retries will tell. (Taichi's
+limit of 512 SNode trees a process, ``tests/test_sim_backend.py``, was not
+it: a suite worker builds 13-20 world shapes.) Handing the test
 back to xdist's scheduler is not "alone": a retried test once went to
 another long-lived worker and crashed that one too. So the controller runs
 it itself with ``python -m pytest NODEID`` in a new process (no xdist, no

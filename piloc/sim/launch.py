@@ -16,9 +16,10 @@ world shapes in one process it crashed the process (a segmentation fault
 inside Taichi's launch) three times in about twenty runs, and a crash cannot
 be caught and fallen back from; in single-shape training runs it never
 did. The public path has since crashed the same way, rarely, in test
-workers (cause unknown; ``tests/conftest.py``), and one whole suite run
-with bound launches on (2026-12-22) crashed nowhere, so the bound path may
-well not be at fault; it stays off until more runs have shown that.
+workers; a likely cause of both, an out-of-bounds read in the sensing
+kernel, was found and fixed on 2026-12-22 (``tests/conftest.py``), and one
+whole suite run with bound launches on crashed nowhere, so the bound path
+may well not be at fault; it stays off until more runs have shown that.
 ``PILOC_BOUND_LAUNCH=1`` turns it on, guarded three ways:
 
 * it binds only under exactly that Taichi version (:data:`BOUND_TAICHI_VERSION`);

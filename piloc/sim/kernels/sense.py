@@ -79,9 +79,13 @@ def build(L):
                         dx = targets[b, g, TARGET_COL] - col
                         if -REACH <= dy <= REACH and -REACH <= dx <= REACH:
                             k = index_field[dy + REACH, dx + REACH]
-                            if k >= 0 and in_sight(pool, m, row, col, k, blocked):
-                                found += 1
-                                targets[b, g, TARGET_FOUND] = 2
+                            # Two ifs, not `k >= 0 and in_sight(...)`: Taichi's `and`
+                            # evaluates both sides, and in_sight(k = -1) reads the row
+                            # before its tables (out of bounds; TI_DEBUG=1 catches it).
+                            if k >= 0:
+                                if in_sight(pool, m, row, col, k, blocked):
+                                    found += 1
+                                    targets[b, g, TARGET_FOUND] = 2
             agent_ints[b, i, AGENT_FOUND] = found
             total = ti.f32(0.0)
             for wy in range(SIDE):
