@@ -111,6 +111,7 @@ nav:
           - piloc.sim.grids: reference/api/sim-grids.md
           - piloc.sim.hashing: reference/api/sim-hashing.md
           - piloc.sim.launch: reference/api/sim-launch.md
+          - piloc.sim.backend: reference/api/sim-backend.md
           - piloc.maps: reference/api/maps.md
           - piloc.maps.difficulty: reference/api/maps-difficulty.md
           - piloc.eval.metrics: reference/api/eval-metrics.md

@@ -1,4 +1,9 @@
-"""Starting Taichi once per process, on the backend a config names."""
+"""Starting Taichi once per process, on the backend a config names, and what the process keeps of it.
+
+The process-wide caches live here too: compiled kernels (:func:`compiled`)
+and the lookup tables' fields (:func:`constant_field`), which must stay
+under Taichi's limit of SNode trees (:data:`SNODE_TREE_LIMIT`).
+"""
 
 from __future__ import annotations
 
@@ -164,8 +169,8 @@ def constant_field(values: np.ndarray, dtype):
     mark codes) from fields. Each field costs one of the process's
     :data:`SNODE_TREE_LIMIT` SNode trees, so a process that builds many
     shapes (a sweep over world sizes) would reach the limit if every shape
-    had its own (five a shape: the 103rd shape crashed); shapes with the same view radius and time-mark
-    settings share one table each here.
+    had its own (five a shape: the 103rd crashed). Shapes with the same
+    view radius and time-mark settings share one field per table here.
 
     Args:
         values: the table, any shape; never written afterwards.
