@@ -94,6 +94,12 @@ class PairedDifference:
 
 #: Headers matching :meth:`PairedDifference.cells`.
 HEADERS = ("scenarios paired", "SR difference", "episode pairs won / lost", "p", "AS difference")
+#: The cells of a row that shares no scenario with the reference (:class:`NoSharedScenarios`).
+UNPAIRED_CELLS = ("0 (other scenarios)",) + ("—",) * (len(HEADERS) - 1)
+
+
+class NoSharedScenarios(ValueError):
+    """The method and the reference played no scenario in common (other eval seeds or settings)."""
 TEST_NAMES = {"mcnemar-exact": "McNemar", "normal": "normal"}
 
 
@@ -138,12 +144,12 @@ def paired_difference(method: Sequence, reference: Sequence, confidence: float =
     """``method`` minus ``reference``, each a list of EvalResults (training seeds, eval seeds), paired by scenario.
 
     Raises:
-        ValueError: when the two share no scenario (other eval seeds or settings).
+        NoSharedScenarios: when the two share no scenario (other eval seeds or settings).
     """
     ours, theirs = per_scenario(method), per_scenario(reference)
     shared = [key for key in ours if key in theirs]
     if not shared:
-        raise ValueError(f"no scenario in common: the method played {len(ours)} scenarios and the reference "
+        raise NoSharedScenarios(f"no scenario in common: the method played {len(ours)} scenarios and the reference "
                          f"{len(theirs)}, none with the same split, agents, targets, step limit, map and env seed; "
                          "evaluate both with the same eval seeds and settings")
     success_gap = np.array([ours[key][0] - theirs[key][0] for key in shared])

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from piloc.eval.paired import HEADERS as PAIRED_HEADERS
-from piloc.eval.paired import paired_difference
+from piloc.eval.paired import UNPAIRED_CELLS, NoSharedScenarios, paired_difference
 from piloc.studies import paper, shipped
 from piloc.studies.common import Plan, add_common_arguments, check_file, plan_from
 from piloc.studies.report import (
@@ -147,10 +147,10 @@ def paired_rows(summaries: dict, labels: list[str], reference: str) -> tuple[lis
             continue
         try:
             difference = paired_difference(summaries[label].runs, against, confidence)
-        except ValueError:
+        except NoSharedScenarios:
             # Played other scenarios (an experiment with other eval settings): nothing to pair,
             # which must not cost the table the evaluations already run.
-            rows.append([label, "0 (other scenarios)"] + ["—"] * (len(PAIRED_HEADERS) - 1))
+            rows.append([label, *UNPAIRED_CELLS])
             continue
         rows.append([label] + difference.cells())
         data[label] = difference.to_dict()

@@ -24,7 +24,7 @@ import argparse
 import json
 from pathlib import Path
 
-from piloc.eval.paired import HEADERS, paired_difference, scenario_keys
+from piloc.eval.paired import HEADERS, UNPAIRED_CELLS, NoSharedScenarios, paired_difference, scenario_keys
 from piloc.eval.runner import EvalResult
 from piloc.studies.report import markdown_table
 
@@ -97,8 +97,8 @@ def paired_table(rows: dict[str, list[EvalResult]], reference: str) -> str:
             continue
         try:
             cells = paired_difference(results, against, confidence).cells()
-        except ValueError:
-            cells = ["0 (other scenarios)"] + ["—"] * (len(HEADERS) - 1)
+        except NoSharedScenarios:
+            cells = list(UNPAIRED_CELLS)
         lines.append([label, str(len(results)), *cells])
     return markdown_table(["row", "evaluations", *HEADERS], lines)
 
