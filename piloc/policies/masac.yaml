@@ -14,6 +14,7 @@ world:
   max_steps: 250
   history_length: 10
   pheromone_observation: true
+  backend: cpu
 maps:
   source: dungeon
   train_split: train
@@ -21,6 +22,8 @@ maps:
   path: ''
   count: 256
   seed: 0
+  long_map_share: 0.0
+  long_map_fraction: 0.2
 comm:
   name: range
   params:
@@ -58,16 +61,16 @@ fallback:
   name: none
   params: {}
 train:
-  total_env_steps: 200000
-  time_limit_minutes: 20.0
+  total_env_steps: 100000000
+  time_limit_minutes: 60.0
   num_envs: 64
   rollout_length: 32
   lr: 0.0005
   critic_lr: 0.0005
   adam_eps: 1.0e-05
   anneal_lr: false
-  epochs: 2
-  minibatches: 8
+  epochs: 1
+  minibatches: 16
   max_grad_norm: 0.5
   gamma: 0.99
   gae_lambda: 0.95
@@ -85,6 +88,9 @@ train:
   curriculum_patience: 200
   curriculum_reset_best: false
   stop_at_curriculum_end: false
+  failure_replay: 0.0
+  failure_replay_times: 3
+  failure_replay_capacity: 256
   network:
     model: egocentric
     action_mask: true
@@ -108,9 +114,9 @@ train:
       - 32
       - 32
       local_strides:
+      - 2
+      - 2
       - 1
-      - 2
-      - 2
       coarse_block: 4
       coarse_window: 31
       coarse_channels:
@@ -121,8 +127,11 @@ train:
       - 2
       - 2
       - 2
-      features: 256
+      features: 128
       hidden: 256
+      plan_hint: true
+      plan_hint_bias: 2.0
+      frontier_channel: true
   algo: masac
   offpolicy:
     replay_capacity: 1024
@@ -148,6 +157,7 @@ train:
     alpha_lr: 0.0003
   seed: 1
   precision: auto
+  device: cpu
   validate_every: 40
   validation_scenarios: 128
   validation_seed: 1000
@@ -168,6 +178,7 @@ eval:
   bootstrap_samples: 2000
   bootstrap_seed: 0
   deterministic: false
+  device: cpu
   threads: null
 plugins:
   comm:

@@ -55,8 +55,8 @@ TRIAL_DEFAULTS = ("train.progress=false",)
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 # The budgets piloc/policies/README.md gives for the shipped files.
-_COMMON = ("train.total_env_steps=200000", "train.time_limit_minutes=20", "train.torch_threads=1")
-#: Table 1's PILOC seeds, paper model and IPPO: an hour each, three runs side by side, one thread each.
+#: Every row of table 1 (PILOC's seeds, the paper model, IPPO, MASAC, QMIX): an hour each, three runs side by
+#: side, one thread each.
 _HEADLINE = ("train.time_limit_minutes=60", "train.total_env_steps=100000000", "train.torch_threads=1")
 #: The ablation's six files and the 3 to 5 agent files: 20 minutes each, three side by side.
 _ABLATION = ("train.time_limit_minutes=20", "train.total_env_steps=100000000", "train.torch_threads=1")
@@ -69,8 +69,8 @@ PRESETS: dict[str, list[tuple[str, str, tuple[str, ...]]]] = {
         ("piloc-seed3", "piloc", ("train.seed=3", *_HEADLINE)),
         ("piloc-paper", "piloc", ("model=paper", "train.seed=1", *_HEADLINE)),
         ("ippo", "ippo", ("train.seed=1", *_HEADLINE)),
-        ("masac", "piloc", ("algo=masac", "train.seed=1", *_COMMON)),
-        ("qmix", "piloc", ("algo=qmix", "train.seed=1", *_COMMON)),
+        ("masac", "piloc", ("algo=masac", "train.seed=1", *_HEADLINE)),
+        ("qmix", "piloc", ("algo=qmix", "train.seed=1", *_HEADLINE)),
     ],
     "ablation": [
         ("piloc-com-ph", "piloc-com-ph", ("train.seed=1", *_ABLATION)),
