@@ -82,3 +82,40 @@ def test_train_split_sr_plays_every_file_on_the_same_fresh_scenarios_and_refuses
     for used in (1000, 2000):
         with pytest.raises(ValueError, match=f"--seed {used} drew the scenarios that chose the files"):
             script.play([policy], scenarios=6, seed=used)
+
+
+EVAL_OVERRIDES = ["eval.scenarios=6", "eval.max_steps=40"]
+
+
+def test_ensemble_of_one_file_is_that_file_and_overlap_counts_files_per_scenario():
+    script = load_script("ensemble")
+    policy = str(SCRIPTS.parent / "piloc" / "policies" / "piloc.pt")
+    for greedy in (False, True):
+        alone = script.failures(lambda seed: script.CheckpointPolicy(policy, greedy, seed=seed), [0, 1],
+                                overrides=EVAL_OVERRIDES)
+        averaged = script.failures(lambda seed: script.AveragedPolicy([policy], greedy, seed), [0, 1],
+                                   overrides=EVAL_OVERRIDES)
+        twice = script.failures(lambda seed: script.AveragedPolicy([policy, policy], greedy, seed), [0, 1],
+                                overrides=EVAL_OVERRIDES)
+        assert alone == averaged == twice, "the mean of one file's probabilities is that file's policy"
+        assert alone[1] == 12
+        # 40 steps are too few to find six targets everywhere: the comparison has failures to compare.
+        assert 0 < len(alone[0]) <= 12
+    assert script.overlap([{(0, 1), (0, 2)}, {(0, 2), (1, 5)}, {(0, 2)}]) == {1: 2, 2: 0, 3: 1}
+    assert script.overlap([set(), set()]) == {1: 0, 2: 0}
+
+
+def test_ensemble_averages_probabilities_and_refuses_q_values():
+    script = load_script("ensemble")
+    policies = SCRIPTS.parent / "piloc" / "policies"
+    files = [str(policies / "piloc.pt"), str(policies / "piloc-seed2.pt")]
+    env = make_env(load_config("piloc", OVERRIDES), 3, split="train", autoreset=False)
+    map_ids, env_seeds = draw_scenarios(5, 3, env.sim.n_maps)
+    observation = env.reset(seed=[int(s) for s in env_seeds], map_ids=map_ids)
+    each = [script.AveragedPolicy([path]).probabilities(observation) for path in files]
+    mean = script.AveragedPolicy(files).probabilities(observation)
+    torch.testing.assert_close(mean, (each[0] + each[1]) / 2)
+    torch.testing.assert_close(mean.sum(dim=-1), torch.ones(mean.shape[:-1]))
+    assert not torch.equal(each[0], each[1]), "two training seeds' actors differ"
+    with pytest.raises(ValueError, match="QMIX file"):
+        script.AveragedPolicy([str(policies / "qmix.pt")])

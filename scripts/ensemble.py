@@ -1,0 +1,137 @@
+"""Are the learned policy's failures a file's bad luck? Each file's failed scenarios, their overlap, and the files averaged.
+
+Plays SPEC's evaluation protocol (250 test scenarios per eval seed) with
+every policy file, then with one policy that averages the files' action
+probabilities (each agent still decides from its own observation, so
+execution stays decentralised; it costs one forward pass per file), and
+optionally Frontier on the same scenarios:
+
+    python scripts/ensemble.py piloc/policies/piloc.pt piloc/policies/piloc-seed2.pt \
+        piloc/policies/piloc-seed3.pt --seeds 0 1 2 3 4 5 6 7 8 9 10 11 --frontier
+
+It prints each file's failures, how many scenarios one, two, ... files
+failed, the averaged policy's failures, and, with ``--frontier``, the
+averaged policy against Frontier scenario by scenario (McNemar's exact p).
+Sampled actions use the evaluator's draws (``piloc.eval.policies``), so the
+averaged policy of a single file acts exactly as that file does.
+
+docs/how-to/train.md ("Three files averaged") reports what it measured.
+"""
+
+import argparse
+import os
+from collections import Counter
+
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+
+import torch  # noqa: E402
+
+from piloc.config import load_config  # noqa: E402
+from piloc.env.build import load_maps, make_env  # noqa: E402
+from piloc.eval.config import draw_scenarios, eval_config  # noqa: E402
+from piloc.eval.paired import sign_test  # noqa: E402
+from piloc.eval.policies import (PURPOSE_POLICY_SAMPLE, CheckpointPolicy, FrontierBaseline,  # noqa: E402
+                                 agent_step_hash)
+from piloc.eval.runner import evaluation_config, play_batch  # noqa: E402
+from piloc.sim import hashing  # noqa: E402
+from piloc.train.policy import inverse_cdf_sample, load_model  # noqa: E402
+
+
+class AveragedPolicy:
+    """One policy acting with the mean of several files' action probabilities (the evaluator's Policy protocol).
+
+    Args:
+        paths: policy files of MAPPO-trained actors (a QMIX file's outputs are
+            Q-values, not logits, and are refused).
+        deterministic: the most probable move of the mean; otherwise a sample
+            of it at the evaluator's hashed draws for ``seed``.
+        seed: the sampling stream (the evaluator passes ``eval.seed``).
+    """
+
+    def __init__(self, paths: list[str], deterministic: bool = False, seed: int = 0):
+        if not paths:
+            raise ValueError("AveragedPolicy needs at least one policy file")
+        self.models = [load_model(path) for path in paths]
+        for path, model in zip(paths, self.models):
+            if model.trained_by == "qmix":
+                raise ValueError(f"{path} is a QMIX file: its outputs are Q-values, which have no probabilities to average")
+        self.deterministic = bool(deterministic)
+        self.seed = int(seed) & 0xFFFF
+        self.name = "averaged" if len(paths) > 1 else str(paths[0])
+
+    def reset(self, env, mask: torch.Tensor) -> None:
+        pass
+
+    def probabilities(self, observation: dict[str, torch.Tensor]) -> torch.Tensor:
+        """float32 [B, U, 4]: the mean over files of each agent's action probabilities (masked moves stay 0)."""
+        grid, pheromone = observation["grid"], observation.get("pheromone")
+        with torch.no_grad():
+            total = sum(torch.softmax(model.logits(grid, pheromone).float(), dim=-1) for model in self.models)
+        return total / len(self.models)
+
+    def act(self, observation: dict[str, torch.Tensor], env) -> torch.Tensor:
+        probabilities = self.probabilities(observation)
+        if self.deterministic:
+            return probabilities.argmax(dim=-1)
+        hashed = agent_step_hash(env, hashing.stream(PURPOSE_POLICY_SAMPLE, self.seed))
+        return inverse_cdf_sample(probabilities, hashed.to(torch.float64) / float(1 << 32))
+
+
+def failures(make_policy, seeds: list[int], experiment: str = "piloc", overrides=()) -> tuple[set, int, float]:
+    """``(failed, episodes, AS)``: the (eval seed, scenario) pairs a policy fails, the episode count, the mean steps.
+
+    ``make_policy(seed)`` builds the policy for one eval seed (its sampling stream).
+    """
+    failed, episodes, steps = set(), 0, 0
+    for seed in seeds:
+        config = load_config(experiment, list(overrides))
+        settings = eval_config(config)
+        settings.seed = seed
+        config = evaluation_config(config, settings)
+        env = make_env(config, settings.scenarios, split="eval", autoreset=False, maps=load_maps(config, "eval"))
+        map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
+        played = play_batch(env, make_policy(seed), map_ids, env_seeds)
+        failed |= {(seed, b) for b, success in enumerate(played["success"]) if not success}
+        episodes += len(played["success"])
+        steps += sum(played["steps"])
+    return failed, episodes, steps / episodes
+
+
+def overlap(failed_by_file: list[set]) -> dict[int, int]:
+    """How many scenarios exactly k of the files failed, for k = 1 .. len(files)."""
+    counts = Counter(key for failed in failed_by_file for key in failed)
+    by_files = Counter(counts.values())
+    return {k: by_files.get(k, 0) for k in range(1, len(failed_by_file) + 1)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("files", nargs="+", help="MAPPO policy files (policy.pt, policy-best.pt or shipped NAME.pt)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3], help="eval seeds (250 scenarios each)")
+    parser.add_argument("--greedy", action="store_true", help="the most probable move instead of a sample")
+    parser.add_argument("--frontier", action="store_true", help="also play Frontier and compare it pair by pair")
+    parser.add_argument("--experiment", default="piloc")
+    parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override, e.g. eval.max_steps=300 (repeatable)")
+    args = parser.parse_args()
+    played = lambda make: failures(make, args.seeds, args.experiment, args.override)  # noqa: E731
+    failed_by_file = []
+    for path in args.files:
+        failed, episodes, steps = played(lambda seed, path=path: CheckpointPolicy(path, args.greedy, seed=seed))
+        failed_by_file.append(failed)
+        print(f"{path}: {len(failed)} failures in {episodes} ({1 - len(failed) / episodes:.2%}), AS {steps:.2f}", flush=True)
+    shared = overlap(failed_by_file)
+    print("scenarios failed by exactly k files: " + ", ".join(f"k={k}: {n}" for k, n in shared.items()))
+    averaged, episodes, steps = played(lambda seed: AveragedPolicy(args.files, args.greedy, seed))
+    print(f"averaged ({len(args.files)} files): {len(averaged)} failures in {episodes} "
+          f"({1 - len(averaged) / episodes:.2%}), AS {steps:.2f}", flush=True)
+    if args.frontier:
+        frontier, _, frontier_steps = played(lambda seed: FrontierBaseline())
+        wins, losses = len(frontier - averaged), len(averaged - frontier)
+        print(f"Frontier: {len(frontier)} failures in {episodes} ({1 - len(frontier) / episodes:.2%}), "
+              f"AS {frontier_steps:.2f}; averaged against Frontier: pairs won / lost {wins} / {losses}, "
+              f"McNemar p {sign_test(wins, losses):.3f}")
+
+
+if __name__ == "__main__":
+    main()
