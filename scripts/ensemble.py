@@ -30,8 +30,7 @@ from piloc.config import load_config  # noqa: E402
 from piloc.env.build import load_maps, make_env  # noqa: E402
 from piloc.eval.config import draw_scenarios, eval_config  # noqa: E402
 from piloc.eval.paired import sign_test  # noqa: E402
-from piloc.eval.policies import (PURPOSE_POLICY_SAMPLE, CheckpointPolicy, FrontierBaseline,  # noqa: E402
-                                 agent_step_hash)
+from piloc.eval.policies import PURPOSE_POLICY_SAMPLE, CheckpointPolicy, FrontierBaseline, agent_step_hash  # noqa: E402
 from piloc.eval.runner import evaluation_config, play_batch  # noqa: E402
 from piloc.sim import hashing  # noqa: E402
 from piloc.train.policy import inverse_cdf_sample, load_model  # noqa: E402
