@@ -27,12 +27,10 @@ os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 import torch  # noqa: E402
 
 from piloc.config import load_config  # noqa: E402
-from piloc.env.build import load_maps, make_env  # noqa: E402
-from piloc.eval.config import draw_scenarios, eval_config  # noqa: E402
+from piloc.eval.config import eval_config  # noqa: E402
 from piloc.eval.paired import sign_test  # noqa: E402
-from piloc.eval.policies import PURPOSE_POLICY_SAMPLE, CheckpointPolicy, FrontierBaseline, agent_step_hash  # noqa: E402
-from piloc.eval.runner import evaluation_config, play_batch  # noqa: E402
-from piloc.sim import hashing  # noqa: E402
+from piloc.eval.policies import CheckpointPolicy, FrontierBaseline, sample_draws  # noqa: E402
+from piloc.eval.runner import evaluate  # noqa: E402
 from piloc.train.policy import inverse_cdf_sample, load_model  # noqa: E402
 
 
@@ -72,25 +70,20 @@ class AveragedPolicy:
         probabilities = self.probabilities(observation)
         if self.deterministic:
             return probabilities.argmax(dim=-1)
-        hashed = agent_step_hash(env, hashing.stream(PURPOSE_POLICY_SAMPLE, self.seed))
-        return inverse_cdf_sample(probabilities, hashed.to(torch.float64) / float(1 << 32))
+        return inverse_cdf_sample(probabilities, sample_draws(env, self.seed))
 
 
 def failures(make_policy, seeds: list[int], experiment: str = "piloc", overrides=()) -> tuple[set, int, float]:
     """``(failed, episodes, AS)``: the (eval seed, scenario) pairs a policy fails, the episode count, the mean steps.
 
-    ``make_policy(seed)`` builds the policy for one eval seed (its sampling stream).
+    ``make_policy(seed)`` builds the policy for one eval seed (its sampling
+    stream); each seed is one run of the evaluator (:func:`piloc.eval.runner.evaluate`).
     """
+    config = load_config(experiment, list(overrides))
     failed, episodes, steps = set(), 0, 0
     for seed in seeds:
-        config = load_config(experiment, list(overrides))
-        settings = eval_config(config)
-        settings.seed = seed
-        config = evaluation_config(config, settings)
-        env = make_env(config, settings.scenarios, split="eval", autoreset=False, maps=load_maps(config, "eval"))
-        map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
-        played = play_batch(env, make_policy(seed), map_ids, env_seeds)
-        failed |= {(seed, b) for b, success in enumerate(played["success"]) if not success}
+        played = evaluate(config, make_policy(seed), eval_config(config, seed=seed)).episodes
+        failed |= {(seed, k) for k, success in zip(played["scenario"], played["success"]) if not success}
         episodes += len(played["success"])
         steps += sum(played["steps"])
     return failed, episodes, steps / episodes

@@ -100,6 +100,8 @@ UNPAIRED_CELLS = ("0 (other scenarios)",) + ("—",) * (len(HEADERS) - 1)
 
 class NoSharedScenarios(ValueError):
     """The method and the reference played no scenario in common (other eval seeds or settings)."""
+
+
 TEST_NAMES = {"mcnemar-exact": "McNemar", "normal": "normal"}
 
 
@@ -150,8 +152,8 @@ def paired_difference(method: Sequence, reference: Sequence, confidence: float =
     shared = [key for key in ours if key in theirs]
     if not shared:
         raise NoSharedScenarios(f"no scenario in common: the method played {len(ours)} scenarios and the reference "
-                         f"{len(theirs)}, none with the same split, agents, targets, step limit, map and env seed; "
-                         "evaluate both with the same eval seeds and settings")
+                                f"{len(theirs)}, none with the same split, agents, targets, step limit, map and env "
+                                "seed; evaluate both with the same eval seeds and settings")
     success_gap = np.array([ours[key][0] - theirs[key][0] for key in shared])
     step_gap = np.array([ours[key][1] - theirs[key][1] for key in shared])
     # Won / lost as episode pairs, over each scenario's (method episode, reference episode) pairs,

@@ -142,9 +142,17 @@ class CheckpointPolicy:
         with torch.no_grad():
             if self.deterministic or not self._takes_draws:
                 return self.loaded.act(observation, deterministic=self.deterministic)
-            hashed = agent_step_hash(env, hashing.stream(PURPOSE_POLICY_SAMPLE, self.seed))
-            draws = hashed.to(torch.float64) / float(1 << 32)  # uniforms in [0, 1), float64 [B, U]
-            return self.loaded.act(observation, deterministic=False, draws=draws)
+            return self.loaded.act(observation, deterministic=False, draws=sample_draws(env, self.seed))
+
+
+def sample_draws(env, seed: int) -> torch.Tensor:
+    """float64 [B, U] uniforms in [0, 1): the draws a sampled policy of sampling stream ``seed`` acts at this step.
+
+    Hashed from (environment seed, step, agent, ``seed``), so an episode's
+    actions do not depend on the batch it is played in.
+    """
+    hashed = agent_step_hash(env, hashing.stream(PURPOSE_POLICY_SAMPLE, int(seed) & 0xFFFF))
+    return hashed.to(torch.float64) / float(1 << 32)
 
 
 def load_checkpoint(path: str, device: str = "cpu"):
