@@ -28,9 +28,15 @@ from piloc.eval.runner import evaluation_config  # noqa: E402
 LATE_FROM = 60
 
 
-def hint_following(path: str, seed: int, scenarios: list[int], experiment: str = "piloc") -> list[dict]:
-    """Per scenario: steps played, success, and the mean probability of the hint's move before and from LATE_FROM."""
-    config = load_config(experiment, [])
+def hint_following(path: str, seed: int, scenarios: list[int], experiment: str = "piloc",
+                   overrides=()) -> list[dict]:
+    """Per scenario: steps played, success, and the mean probability of the hint's move before and from LATE_FROM.
+
+    ``scenarios`` index the draw of eval seed ``seed``; ``overrides`` are
+    config overrides (``eval.max_steps=80``). ``late`` is None for an episode
+    that ended before step LATE_FROM.
+    """
+    config = load_config(experiment, list(overrides))
     settings = eval_config(config)
     settings.seed = seed
     config = evaluation_config(config, settings)

@@ -8,8 +8,9 @@ import torch
 
 from piloc.config import load_config
 from piloc.env.build import make_env
-from piloc.eval.config import draw_scenarios
-from piloc.eval.policies import FrontierBaseline
+from piloc.eval.config import draw_scenarios, eval_config
+from piloc.eval.policies import CheckpointPolicy, FrontierBaseline
+from piloc.eval.runner import evaluate
 
 SCRIPTS = pathlib.Path(__file__).resolve().parent.parent / "scripts"
 OVERRIDES = ["world.max_steps=40"]
@@ -119,3 +120,24 @@ def test_ensemble_averages_probabilities_and_refuses_q_values():
     assert not torch.equal(each[0], each[1]), "two training seeds' actors differ"
     with pytest.raises(ValueError, match="QMIX file"):
         script.AveragedPolicy([str(policies / "qmix.pt")])
+
+
+def test_hint_following_plays_the_evaluators_episodes_and_measures_probabilities():
+    script = load_script("hint_following")
+    policies = SCRIPTS.parent / "piloc" / "policies"
+    overrides = ["eval.scenarios=6", "eval.max_steps=80"]
+    rows = script.hint_following(str(policies / "piloc.pt"), 1, [0, 2, 5], overrides=overrides)
+    config = load_config("piloc", overrides)
+    counted = evaluate(config, CheckpointPolicy(str(policies / "piloc.pt"), seed=1), eval_config(config, seed=1)).episodes
+    for row in rows:
+        k = row["scenario"]
+        assert (row["steps"], row["success"]) == (counted["steps"][k], counted["success"][k]), \
+            "the script plays the episode the evaluator counted"
+        assert 0.0 <= row["early"] <= 1.0
+        if row["steps"] > script.LATE_FROM:
+            assert 0.0 <= row["late"] <= 1.0
+        else:
+            assert row["late"] is None
+    assert any(row["late"] is not None for row in rows), "80 steps leave some episode running past step 60"
+    with pytest.raises(ValueError, match="reads no plan hint"):
+        script.hint_following(str(policies / "piloc-paper.pt"), 1, [0], overrides=overrides)
