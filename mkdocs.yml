@@ -96,6 +96,7 @@ nav:
       - API:
           - piloc.env.batched: reference/api/env.md
           - piloc.env.build: reference/api/build.md
+          - piloc.env.goal_hint: reference/api/env-goal_hint.md
           - piloc.env.pettingzoo: reference/api/pettingzoo_env.md
           - piloc.env.torchrl_env: reference/api/env-torchrl.md
           - piloc.config: reference/api/config.md

@@ -4,7 +4,8 @@ Plays SPEC's evaluation protocol (250 test scenarios per eval seed) with
 every policy file, then with one policy that averages the files' action
 probabilities (each agent still decides from its own observation, so
 execution stays decentralised; it costs one forward pass per file), and
-optionally Frontier on the same scenarios:
+optionally Frontier on the same scenarios (and, with ``--hint-offset``, the
+files with their learned plan-hint weight moved by that much):
 
     python scripts/ensemble.py piloc/policies/piloc.pt piloc/policies/piloc-seed2.pt \
         piloc/policies/piloc-seed3.pt --seeds 0 1 2 3 4 5 6 7 8 9 10 11 --frontier
@@ -14,6 +15,11 @@ failed, the averaged policy's failures, and, with ``--frontier``, the
 averaged policy against Frontier scenario by scenario (McNemar's exact p).
 Sampled actions use the evaluator's draws (``piloc.eval.policies``), so the
 averaged policy of a single file acts exactly as that file does.
+
+    python scripts/ensemble.py piloc/policies/piloc.pt --seeds 0 1 2 3 4 5 6 7 8 9 10 11 --hint-offset 1
+
+plays the file as it is, then with ``hint_weight + 1``: does the actor
+follow its plan hint too little or too much?
 
 docs/how-to/train.md ("Three files averaged") reports what it measured.
 """
@@ -43,17 +49,29 @@ class AveragedPolicy:
         deterministic: the most probable move of the mean; otherwise a sample
             of it at the evaluator's hashed draws for ``seed``.
         seed: the sampling stream (the evaluator passes ``eval.seed``).
+        hint_offset: added to each actor's learned plan-hint weight (the
+            ``hint_weight * hint`` term of ``HintBiasedNet``); 0 leaves the
+            files as trained. A file without that weight is refused.
     """
 
-    def __init__(self, paths: list[str], deterministic: bool = False, seed: int = 0):
+    def __init__(self, paths: list[str], deterministic: bool = False, seed: int = 0, hint_offset: float = 0.0):
         if not paths:
             raise ValueError("AveragedPolicy needs at least one policy file")
         self.models = [load_model(path) for path in paths]
         for path, model in zip(paths, self.models):
             if model.trained_by == "qmix":
                 raise ValueError(f"{path} is a QMIX file: its outputs are Q-values, which have no probabilities to average")
+            if hint_offset:
+                weight = getattr(getattr(model, "actor", None), "hint_weight", None)
+                if weight is None:
+                    raise ValueError(f"{path}: its actor has no learned plan-hint weight to offset "
+                                     "(models with plan_hint_bias, such as the default egocentric-lean, have one)")
+                with torch.no_grad():
+                    weight += float(hint_offset)
         self.deterministic = bool(deterministic)
         self.seed = int(seed) & 0xFFFF
+        # The evaluator builds the env with the Frontier goal hint when a file reads it.
+        self.reads_goal_hint = any(getattr(model, "hint_source", None) == "frontier-goal" for model in self.models)
         self.name = "averaged" if len(paths) > 1 else str(paths[0])
 
     def reset(self, env, mask: torch.Tensor) -> None:
@@ -61,9 +79,9 @@ class AveragedPolicy:
 
     def probabilities(self, observation: dict[str, torch.Tensor]) -> torch.Tensor:
         """float32 [B, U, 4]: the mean over files of each agent's action probabilities (masked moves stay 0)."""
-        grid, pheromone = observation["grid"], observation.get("pheromone")
+        grid, pheromone, hint = observation["grid"], observation.get("pheromone"), observation.get("goal_hint")
         with torch.no_grad():
-            total = sum(torch.softmax(model.logits(grid, pheromone).float(), dim=-1) for model in self.models)
+            total = sum(torch.softmax(model.logits(grid, pheromone, hint).float(), dim=-1) for model in self.models)
         return total / len(self.models)
 
     def act(self, observation: dict[str, torch.Tensor], env) -> torch.Tensor:
@@ -102,6 +120,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3], help="eval seeds (250 scenarios each)")
     parser.add_argument("--greedy", action="store_true", help="the most probable move instead of a sample")
     parser.add_argument("--frontier", action="store_true", help="also play Frontier and compare it pair by pair")
+    parser.add_argument("--hint-offset", type=float, default=0.0,
+                        help="also play each file with this added to its learned plan-hint weight")
     parser.add_argument("--experiment", default="piloc")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="a config override, e.g. eval.max_steps=300 (repeatable)")
@@ -112,6 +132,12 @@ def main() -> None:
         failed, episodes, steps = played(lambda seed, path=path: CheckpointPolicy(path, args.greedy, seed=seed))
         failed_by_file.append(failed)
         print(f"{path}: {len(failed)} failures in {episodes} ({1 - len(failed) / episodes:.2%}), AS {steps:.2f}", flush=True)
+        if args.hint_offset:
+            offset = args.hint_offset
+            moved_failed, _, moved_steps = played(
+                lambda seed, path=path: AveragedPolicy([path], args.greedy, seed, hint_offset=offset))
+            print(f"{path} with hint weight {offset:+g}: {len(moved_failed)} failures in {episodes} "
+                  f"({1 - len(moved_failed) / episodes:.2%}), AS {moved_steps:.2f}", flush=True)
     shared = overlap(failed_by_file)
     print("scenarios failed by exactly k files: " + ", ".join(f"k={k}: {n}" for k, n in shared.items()))
     averaged, episodes, steps = played(lambda seed: AveragedPolicy(args.files, args.greedy, seed))

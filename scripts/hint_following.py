@@ -40,10 +40,11 @@ def hint_following(path: str, seed: int, scenarios: list[int], experiment: str =
     settings = eval_config(config)
     settings.seed = seed
     config = evaluation_config(config, settings)
-    env = make_env(config, len(scenarios), split="eval", autoreset=False, maps=load_maps(config, "eval"))
-    map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
     policy = CheckpointPolicy(path, seed=seed)
     model = policy.loaded.model
+    env = make_env(config, len(scenarios), split="eval", autoreset=False, maps=load_maps(config, "eval"),
+                   goal_hint=True if policy.reads_goal_hint else None)
+    map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
     if not getattr(model, "uses_hint", False):
         raise ValueError(f"{path}: its model reads no plan hint (an egocentric model with plan_hint=true does)")
     observation = env.reset(seed=[int(env_seeds[i]) for i in scenarios], map_ids=map_ids[scenarios])
@@ -54,7 +55,7 @@ def hint_following(path: str, seed: int, scenarios: list[int], experiment: str =
     success = [False] * len(scenarios)
     step = 0
     while bool(running.any()):
-        inputs = model.prepare(observation["grid"], observation.get("pheromone"))
+        inputs = model.prepare(observation["grid"], observation.get("pheromone"), goal_hint=observation.get("goal_hint"))
         with torch.no_grad():
             probabilities = torch.softmax(model.logits_of(inputs), dim=-1)       # [B, U, 4]
         on_hint = (probabilities * inputs["hint"]).sum(dim=-1).mean(dim=-1)    # [B]; zero where no hint

@@ -141,3 +141,28 @@ def test_hint_following_plays_the_evaluators_episodes_and_measures_probabilities
     assert any(row["late"] is not None for row in rows), "80 steps leave some episode running past step 60"
     with pytest.raises(ValueError, match="reads no plan hint"):
         script.hint_following(str(policies / "piloc-paper.pt"), 1, [0], overrides=overrides)
+
+
+def test_ensemble_hint_offset_moves_probability_onto_the_hint_and_refuses_models_without_the_weight():
+    script = load_script("ensemble")
+    policies = SCRIPTS.parent / "piloc" / "policies"
+    path = str(policies / "piloc.pt")
+    env = make_env(load_config("piloc", OVERRIDES), 4, split="train", autoreset=False)
+    map_ids, env_seeds = draw_scenarios(2, 4, env.sim.n_maps)
+    observation = env.reset(seed=[int(s) for s in env_seeds], map_ids=map_ids)
+    as_trained = script.AveragedPolicy([path])
+    hint = as_trained.models[0].prepare(observation["grid"], observation.get("pheromone"))["hint"]   # [B, U, 4]
+    assert bool((hint.sum(dim=-1) > 0).any()), "some agent has a hint to follow"
+    on_hint = {}
+    for offset in (-1.0, 0.0, 1.0):
+        policy = script.AveragedPolicy([path], hint_offset=offset)
+        weight = float(policy.models[0].actor.hint_weight)
+        assert weight == pytest.approx(float(as_trained.models[0].actor.hint_weight) + offset)
+        on_hint[offset] = (policy.probabilities(observation) * hint).sum(dim=-1)[hint.sum(dim=-1) > 0]
+    # Never less on the hint with a larger weight (a probability of nearly 1 may round to 1 at both), less on average.
+    assert bool((on_hint[-1.0] <= on_hint[0.0]).all()) and bool((on_hint[0.0] <= on_hint[1.0]).all())
+    assert float(on_hint[-1.0].mean()) < float(on_hint[0.0].mean()) < float(on_hint[1.0].mean())
+    torch.testing.assert_close(script.AveragedPolicy([path], hint_offset=0.0).probabilities(observation),
+                               as_trained.probabilities(observation))
+    with pytest.raises(ValueError, match="no learned plan-hint weight"):
+        script.AveragedPolicy([str(policies / "piloc-paper.pt")], hint_offset=1.0)

@@ -12,6 +12,9 @@ the pheromone window side:
     - ``state`` uint8 [B, 4, N, N]: the global state for a centralised
       critic: union of all agents' ``M_o`` and ``M_e`` (same codes), agent
       cells (255), and the pheromone field as ``round(255 * P / P_max)``.
+    - ``goal_hint`` float32 [B, U, 4], only when the env was built with a
+      :class:`~piloc.env.goal_hint.GoalHint` (a model that reads it): the
+      Frontier planner's next move for each agent, one-hot, zeros without a goal.
 * actions: integer [B, U] in 0..3 (left, up, right, down).
 * reward: float32 [B, U]; terminated, truncated: bool [B].
 
@@ -150,6 +153,10 @@ class PilocEnv:
         autoreset: reset finished environments inside ``step`` (see module doc).
         plugin_names: ``role -> "name (plugin)"`` for error messages, e.g.
             ``{"comm strategy": "range (piloc-comm)"}``.
+        goal_hint: optional :class:`~piloc.env.goal_hint.GoalHint`; the
+            observation then has ``goal_hint`` float32 [B, U, 4], the Frontier
+            planner's next move for each agent, kept current after every
+            reset, restart and step.
 
     Abilities a part declares, never its identity, choose the fast paths:
     a comm strategy whose ``range_links`` is set has its links built inside
@@ -160,7 +167,7 @@ class PilocEnv:
 
     def __init__(self, sim: Simulator, *, comm: CommStrategy, reward: RewardSum,
                  planner: FallbackPlanner | None = None, observers: Sequence = (), autoreset: bool = True,
-                 plugin_names: dict[str, str] | None = None):
+                 plugin_names: dict[str, str] | None = None, goal_hint=None):
         if not isinstance(sim, Simulator):
             raise TypeError(f"PilocEnv takes a built Simulator, got {type(sim).__name__}; build environments "
                             "from a config with piloc.env.build.make_env(config, batch_size)")
@@ -185,6 +192,9 @@ class PilocEnv:
         if not self.config.pheromone_observation:
             # The ablation removes the mechanism from what agents see.
             del self.observation["pheromone"]
+        self.goal_hint = goal_hint
+        if goal_hint is not None:
+            self.observation["goal_hint"] = goal_hint.hint
         self._needs_reset = True
 
     @classmethod
@@ -218,6 +228,8 @@ class PilocEnv:
                 raise ValueError(f"map_ids must lie in 0..{self.sim.n_maps - 1}")
             override = override.to(self.device)
         self._reset_masked(self._all, override)
+        if self.goal_hint is not None:
+            self.goal_hint.update(self._all)
         self.active.fill_(1)
         self.episode_return.zero_()
         self.episode_messages.zero_()
@@ -246,6 +258,8 @@ class PilocEnv:
         mask = mask.to(self.device)
         if bool(mask.any()):
             self._next_episodes(mask, mask.nonzero().squeeze(1))
+            if self.goal_hint is not None:
+                self.goal_hint.update(mask.to(torch.uint8))
         return self.observation
 
     def step(self, actions: torch.Tensor):
@@ -326,6 +340,12 @@ class PilocEnv:
                 self._next_episodes(done, ids)
             else:
                 self.active[ids] = 0
+        if self.goal_hint is not None:
+            # After the auto-reset: a new episode's first hint is planned on its first
+            # observation. (info["final"]'s copy holds the last step's hint, which no
+            # state critic reads.)
+            restarted = self.autoreset and bool(done.any())
+            self.goal_hint.update(done.to(torch.uint8) if restarted else None)
         return self.observation, reward, terminated, truncated, info
 
     # ------------------------------------------------------------ exact resume
@@ -341,6 +361,8 @@ class PilocEnv:
         }
         if self.planner is not None and hasattr(self.planner, "state_dict"):
             state["planner"] = self.planner.state_dict()
+        if self.goal_hint is not None:
+            state["goal_hint"] = self.goal_hint.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -360,6 +382,10 @@ class PilocEnv:
             if "planner" not in state:
                 raise ValueError("environment state has no planner state, but this env has a planner")
             self.planner.load_state_dict(state["planner"])
+        if self.goal_hint is not None:
+            if "goal_hint" not in state:
+                raise ValueError("environment state has no goal-hint planner state, but this env plans goal hints")
+            self.goal_hint.load_state_dict(state["goal_hint"])
         self._needs_reset = bool(state.get("needs_reset", False))
         self.config.max_steps = int(state["max_steps"])
 

@@ -10,7 +10,7 @@ plugin that raises is reported by name.
 
 from __future__ import annotations
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from piloc.config import ConfigError, with_fallback, world_config
 from piloc.contract import manager as plugin_manager
@@ -78,7 +78,7 @@ def require_installed(config: DictConfig, kind: str, name: str, where: str) -> N
 
 def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autoreset: bool = True,
              fallback: str | None = None, maps=None, world: WorldConfig | None = None, threads: int | None = None,
-             backend: str | None = None) -> PilocEnv:
+             backend: str | None = None, goal_hint: bool | None = None) -> PilocEnv:
     """The one way to build a :class:`PilocEnv`: an experiment config's world, maps and plugins.
 
     Args:
@@ -92,6 +92,10 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
         world: use these world settings instead of the config's ``world`` section.
         threads: Taichi CPU threads (results do not depend on it).
         backend: Taichi backend, "cpu", "cuda" or "vulkan" (default: the world's ``backend``).
+        goal_hint: plan the Frontier goal hint (``observation["goal_hint"]``,
+            :mod:`piloc.env.goal_hint`); default (None): when the config's model
+            reads it (``plan_hint_source=frontier-goal``). The evaluator asks for
+            it when the policy it plays reads it, whatever the experiment's model.
     """
     plugin_manager.require_healthy()
     world = world.validate() if world is not None else world_config(config)
@@ -132,4 +136,16 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
     observers = [observer for _, found in plugin_manager.call_each("piloc_observers", context=context)
                  for observer in (found or [])]
     return PilocEnv(sim, comm=comm, reward=reward, planner=planner, observers=observers, autoreset=autoreset,
-                    plugin_names=names_by_role)
+                    plugin_names=names_by_role, goal_hint=_goal_hint(config, sim, goal_hint))
+
+
+def _goal_hint(config, sim, wanted: bool | None):
+    """A :class:`~piloc.env.goal_hint.GoalHint` when wanted (by default: when the config's model reads it), else None."""
+    if wanted is False:
+        return None
+    source = OmegaConf.select(config, "train.network.egocentric.plan_hint_source", default="own-map")
+    if wanted is None and source != "frontier-goal":
+        return None
+    from piloc.env.goal_hint import GoalHint
+
+    return GoalHint(sim)

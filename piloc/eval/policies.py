@@ -133,6 +133,9 @@ class CheckpointPolicy:
         self.loaded = load_checkpoint(self.path, device)
         self.seed = int(seed) & 0xFFFF
         self._takes_draws = "draws" in inspect.signature(self.loaded.act).parameters
+        #: The network reads observation["goal_hint"] (plan_hint_source=frontier-goal): the
+        #: evaluator then builds its environment with the Frontier goal hint.
+        self.reads_goal_hint = getattr(getattr(self.loaded, "model", None), "hint_source", None) == "frontier-goal"
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):

@@ -208,8 +208,9 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     batch = eval_cfg.batch
     map_set = load_maps(config, "eval")
     names = [str(name) for name in getattr(map_set, "names", None) or []]
-    env = make_env(config, batch, split="eval", autoreset=False,
-                   maps=map_set, threads=eval_cfg.threads)
+    # A policy that reads the Frontier goal hint gets it whatever the experiment's model.
+    env = make_env(config, batch, split="eval", autoreset=False, maps=map_set, threads=eval_cfg.threads,
+                   goal_hint=True if getattr(policy, "reads_goal_hint", False) else None)
     map_ids, env_seeds = draw_scenarios(eval_cfg.seed, eval_cfg.scenarios, env.sim.n_maps)
     columns = {column: [None] * eval_cfg.scenarios for column in EPISODE_COLUMNS}
     for first in range(0, eval_cfg.scenarios, batch):

@@ -81,6 +81,12 @@ class EgocentricModelConfig:
     #: training starts (2.0: about 0.7 of the moves at first). 0 adds no weight:
     #: the hint is then only an input.
     plan_hint_bias: float = field(default=0.0, metadata=allowed(0.0))
+    #: Where the plan hint comes from: "own-map" (piloc.train.plan_hint: nearest
+    #: frontier, searched anew each step, no memory) or "frontier-goal" (the next
+    #: move of the Frontier baseline's planner, run by the environment beside the
+    #: policy: a goal held until it is seen, goals claimed between agents that can
+    #: talk; observation["goal_hint"], piloc.env.goal_hint).
+    plan_hint_source: str = field(default="own-map", metadata=allowed(choices=("own-map", "frontier-goal")))
     #: Add a frontier channel to each of the actor's views: 1 on the local view's
     #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's
     #: blocks holding such a cell (piloc.train.view_kernels). The coarse view's means
@@ -89,6 +95,9 @@ class EgocentricModelConfig:
 
     def validate(self) -> "EgocentricModelConfig":
         check_fields(self, "train.network.egocentric")
+        if self.plan_hint_source != "own-map" and not self.plan_hint:
+            raise ConfigError(f"train.network.egocentric.plan_hint_source={self.plan_hint_source!r} chooses where the "
+                              "plan hint comes from, so it needs plan_hint=true")
         if self.plan_hint_bias and not self.plan_hint:
             raise ConfigError(f"train.network.egocentric.plan_hint_bias={self.plan_hint_bias} adds the plan hint to "
                               "the logits, so it needs plan_hint=true (model=egocentric-hint-bias sets both)")

@@ -175,6 +175,7 @@ class EgocentricActorCritic(nn.Module):
         self.frontier = bool(ego.frontier_channel)
         local_channels, coarse_channels = views.actor_channels(window is not None, self.frontier)
         self.uses_hint = bool(ego.plan_hint)
+        self.hint_source = ego.plan_hint_source if self.uses_hint else None
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
         if self.uses_hint and ego.plan_hint_bias:
             self.actor = HintBiasedNet(local_channels, coarse_channels, ego)
@@ -194,7 +195,7 @@ class EgocentricActorCritic(nn.Module):
 
     # ------------------------------------------------------------------ inputs
     def prepare(self, grid: torch.Tensor, pheromone: torch.Tensor | None = None, state: torch.Tensor | None = None,
-                scalars: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                scalars: torch.Tensor | None = None, goal_hint: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """The network's inputs for an observation.
 
         Args:
@@ -203,6 +204,8 @@ class EgocentricActorCritic(nn.Module):
                 (and a "local" critic) reads;
             scalars: float32 [E, 2] (:func:`critic_scalars`), read with a state
                 when ``critic_scalars`` is on.
+            goal_hint: float32 [E, U, 4], the observation's ``goal_hint``; read
+                (and required) when ``plan_hint_source`` is "frontier-goal".
         Returns:
             the tensors of the module doc, each with the environment-sample axis first.
         """
@@ -221,7 +224,13 @@ class EgocentricActorCritic(nn.Module):
             "coarse": coarse.reshape(e, u, *coarse.shape[1:]),
             "mask": feat.action_mask(flat[:, 0], rows, cols).reshape(e, u, N_ACTIONS),
         }
-        if self.uses_hint:
+        if self.hint_source == "frontier-goal":
+            if goal_hint is None:
+                raise ValueError("this model reads the Frontier goal hint (plan_hint_source=frontier-goal) but the "
+                                 "observation has no 'goal_hint': build the env from a config with that model "
+                                 "(piloc.env.build.make_env adds it)")
+            inputs["hint"] = goal_hint.reshape(e, u, planning.N_MOVES).to(torch.float32)
+        elif self.uses_hint:
             inputs["hint"] = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES)
         if state is not None and self.reads_state:
             local, coarse = views.state_views(state, grid, cells, self.radius, ego.coarse_window, ego.coarse_block)
@@ -263,12 +272,15 @@ class EgocentricActorCritic(nn.Module):
             value = self.critic(*self._actor_inputs(inputs))
         return value.reshape(e, u).float()
 
-    def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
+    def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None,
+               goal_hint: torch.Tensor | None = None) -> torch.Tensor:
         """Actor logits float32 [E, U, 4] for ``grid`` uint8 [E, U, 3, N, N], ``pheromone`` [E, U, l, l].
 
-        The views are cut on the observation's device and computed on the model's.
+        ``goal_hint`` float32 [E, U, 4] is the observation's, read by a model
+        with ``plan_hint_source=frontier-goal``. The views are cut on the
+        observation's device and computed on the model's.
         """
-        return self.logits_of(moved(self.prepare(grid, pheromone), module_device(self)))
+        return self.logits_of(moved(self.prepare(grid, pheromone, goal_hint=goal_hint), module_device(self)))
 
     def value(self, grid: torch.Tensor, pheromone: torch.Tensor | None, state: torch.Tensor | None,
               scalars: torch.Tensor | None = None) -> torch.Tensor:

@@ -587,7 +587,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     # The network's prepared inputs (its prepare(): egocentric views or patches): cut
     # once per step for the rollout's forward pass and read by every epoch.
     T = cfg.rollout_length
-    keys = [key for key in ("grid", "pheromone", "state") if key in obs]
+    keys = [key for key in ("grid", "pheromone", "state", "goal_hint") if key in obs]
 
     G = world.n_targets
 
@@ -597,7 +597,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         Cut where the simulator's tensors are, then moved to the network's device.
         """
         return moved(model.prepare(source["grid"], source.get("pheromone"), source.get("state"),
-                                   critic_scalars(found, steps, G, world.max_steps)), device)
+                                   critic_scalars(found, steps, G, world.max_steps), source.get("goal_hint")), device)
 
     def live_inputs():
         return network_inputs(obs, env.sim.targets_found, env.sim.step_count)

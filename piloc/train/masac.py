@@ -108,7 +108,8 @@ class MasacLearner:
     # ------------------------------------------------------------------ learning
     def _inputs(self, observation: dict[str, torch.Tensor], found: torch.Tensor, steps: torch.Tensor) -> dict:
         scalars = critic_scalars(found, steps, self.n_targets, self.max_steps)
-        return self.model.prepare(observation["grid"], observation.get("pheromone"), observation["state"], scalars)
+        return self.model.prepare(observation["grid"], observation.get("pheromone"), observation["state"], scalars,
+                                  observation.get("goal_hint"))
 
     def _policy(self, inputs: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """Probabilities and log-probabilities float32 [K, U, 4]; refused moves have probability 0."""

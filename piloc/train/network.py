@@ -440,7 +440,8 @@ class ActorCritic(nn.Module):
         return cls(tuple(observation["grid"].shape[-3:]), window, pheromone_scale, cfg)
 
     def prepare(self, grid: torch.Tensor, pheromone: torch.Tensor | None = None,
-                state: torch.Tensor | None = None, scalars: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                state: torch.Tensor | None = None, scalars: torch.Tensor | None = None,
+                goal_hint: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """The network's inputs for an observation, each sample's patches cut once.
 
         Args:
@@ -449,6 +450,8 @@ class ActorCritic(nn.Module):
                 (and a "local" critic) reads;
             scalars: float32 [E, 2] (:func:`piloc.train.egocentric.critic_scalars`),
                 read with a state when ``critic_scalars`` is on.
+            goal_hint: the observation's Frontier goal hint, if it has one; the
+                paper's network reads no hint, so it is ignored.
         Returns:
             ``maps`` float32 [E, U, Q, 3*k*k] (channels in
             :data:`PATCH_CHANNEL_ORDER`), ``pheromone`` float32 [E, U, l*l, 9]
@@ -484,10 +487,12 @@ class ActorCritic(nn.Module):
         """Critic values float32 [E, U] (normalised units) from :meth:`prepare`'s inputs."""
         return self.critic(inputs)
 
-    def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None) -> torch.Tensor:
+    def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None,
+               goal_hint: torch.Tensor | None = None) -> torch.Tensor:
         """Actor logits float32 [E, U, 4] for ``grid`` [E, U, 3, N, N], ``pheromone`` [E, U, l, l].
 
-        The inputs are prepared on the observation's device and computed on the model's.
+        The inputs are prepared on the observation's device and computed on the
+        model's; ``goal_hint`` is ignored (see :meth:`prepare`).
         """
         return self.logits_of(moved(self.prepare(grid, pheromone), module_device(self)))
 

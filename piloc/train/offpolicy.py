@@ -96,7 +96,8 @@ class GreedyPolicy(ModelPolicy):
 
     def act(self, observation, env) -> torch.Tensor:
         with torch.no_grad(), self.autocast():
-            return self.model.logits(observation["grid"], observation.get("pheromone")).argmax(dim=-1)
+            return self.model.logits(observation["grid"], observation.get("pheromone"),
+                                     observation.get("goal_hint")).argmax(dim=-1)
 
 
 def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, env_factory, on_update,
@@ -153,7 +154,8 @@ def train_offpolicy(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume:
                 tick = time.perf_counter()
                 env_steps_now = (update - 1) * cfg.steps_per_update
                 found, steps = env.sim.targets_found.clone(), env.sim.step_count.clone()
-                actions = learner.act(model.prepare(obs["grid"], obs.get("pheromone")), sampler, env_steps_now)
+                inputs = model.prepare(obs["grid"], obs.get("pheromone"), goal_hint=obs.get("goal_hint"))
+                actions = learner.act(inputs, sampler, env_steps_now)
                 before = {key: value.clone() for key, value in obs.items()}
                 tock = time.perf_counter()
                 obs, reward, terminated, truncated, info = env.step(actions)

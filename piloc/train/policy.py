@@ -100,7 +100,7 @@ class TrainedPolicy:
         """
         grid = observation["grid"]
         with torch.no_grad():
-            logits = self.model.logits(grid, observation.get("pheromone")).cpu()
+            logits = self.model.logits(grid, observation.get("pheromone"), observation.get("goal_hint")).cpu()
         if deterministic or self.greedy_only:
             return logits.argmax(dim=-1).to(grid.device)
         if draws is not None:

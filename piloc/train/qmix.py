@@ -116,7 +116,8 @@ class QmixLearner:
     # ------------------------------------------------------------------ learning
     def _inputs(self, observation: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         # The agent network reads each agent's own observation; grid [K, U, 3, N, N] has the agents axis.
-        return self.model.prepare(observation["grid"], observation.get("pheromone"))
+        return self.model.prepare(observation["grid"], observation.get("pheromone"),
+                                  goal_hint=observation.get("goal_hint"))
 
     def targets(self, batch: Batch) -> torch.Tensor:
         """float32 [K]: the n-step team return plus the discounted target Q_tot of the next state."""

@@ -37,8 +37,9 @@ from dataclasses import dataclass
 
 import torch
 
-#: Observation entries the buffer stores, when the env gives them.
-OBSERVATION_KEYS = ("grid", "pheromone", "state")
+#: Observation entries the buffer stores, when the env gives them (``goal_hint``:
+#: with a model that reads the Frontier goal hint, piloc.env.goal_hint).
+OBSERVATION_KEYS = ("grid", "pheromone", "state", "goal_hint")
 
 
 @dataclass

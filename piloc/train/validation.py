@@ -65,7 +65,7 @@ class ModelPolicy:
     def act(self, observation, env) -> torch.Tensor:
         grid = observation["grid"]
         with torch.no_grad(), self.autocast():
-            logits = self.model.logits(grid, observation.get("pheromone"))
+            logits = self.model.logits(grid, observation.get("pheromone"), observation.get("goal_hint"))
         # Drawn on the CPU (the generator's device), handed back where the simulator runs.
         probabilities = torch.softmax(logits.float().cpu(), dim=-1).reshape(-1, logits.shape[-1])
         actions = torch.multinomial(probabilities, 1, generator=self.generator).reshape(logits.shape[:-1])

@@ -1,0 +1,142 @@
+"""The Frontier goal hint (``model=egocentric-lean-goal``): the Frontier planner's next move, run beside the policy."""
+
+from dataclasses import replace
+
+import pytest
+import torch
+from small_world import MAPS, TINY_NET, WORLD, Killed
+from test_train import tiny_config
+
+from piloc.config import ConfigError, load_config, train_config
+from piloc.env.build import make_env
+from piloc.eval.config import eval_config
+from piloc.eval.policies import CheckpointPolicy, FrontierBaseline
+from piloc.eval.runner import evaluate
+from piloc.train.config import EgocentricModelConfig
+from piloc.train.mappo import train
+from piloc.train.policy import load_policy
+
+GOAL = ["model=egocentric-lean-goal"]
+GOAL_NET = replace(TINY_NET, egocentric=replace(TINY_NET.egocentric, plan_hint=True, plan_hint_bias=2.0,
+                                                plan_hint_source="frontier-goal"))
+
+
+def goal_env(world, batch_size, autoreset=True):
+    return make_env(load_config("piloc", GOAL), batch_size, world=world, maps=MAPS, autoreset=autoreset)
+
+
+def test_following_the_goal_hint_is_the_frontier_baseline_step_for_step_across_auto_resets():
+    guided = goal_env(WORLD, 4)
+    plain = make_env(load_config("piloc"), 4, world=WORLD, maps=MAPS)
+    assert "goal_hint" not in plain.reset(seed=7), "only a model that reads it makes the env plan hints"
+    observation = guided.reset(seed=7)
+    frontier = FrontierBaseline()
+    frontier.reset(plain, torch.ones(4, dtype=torch.uint8))
+    episodes_ended = 0
+    for _ in range(3 * WORLD.max_steps):
+        hint = observation["goal_hint"]
+        assert hint.shape == (4, WORLD.n_agents, 4) and hint.dtype == torch.float32
+        assert bool(((hint.sum(dim=-1) == 0) | (hint.sum(dim=-1) == 1)).all()), "one-hot, or zeros without a goal"
+        expected = frontier.act(None, plain)
+        torch.testing.assert_close(hint.argmax(dim=-1).to(expected.dtype), expected, rtol=0, atol=0)
+        observation, _, terminated, truncated, info = guided.step(hint.argmax(dim=-1))
+        _, _, plain_terminated, plain_truncated, plain_info = plain.step(expected)
+        assert torch.equal(terminated, plain_terminated) and torch.equal(truncated, plain_truncated)
+        assert torch.equal(info["targets_found"], plain_info["targets_found"])
+        done = terminated | truncated
+        if bool(done.any()):
+            frontier.reset(plain, done.to(torch.uint8))
+            episodes_ended += int(done.sum())
+    assert episodes_ended >= 4, "auto-resets happened, and the hint planned the new episodes from their start"
+
+
+def test_the_goal_hint_round_trips_with_the_env_state():
+    env = goal_env(WORLD, 2)
+    env.reset(seed=3)
+    for t in range(9):
+        env.step(torch.full((2, WORLD.n_agents), t % 4, dtype=torch.int32))
+    saved = env.state_dict()
+    assert set(saved["goal_hint"]) == {"planner", "hint"}
+    other = goal_env(WORLD, 2)
+    other.reset(seed=11)
+    other.load_state_dict(saved)
+    assert torch.equal(other.observation["goal_hint"], env.observation["goal_hint"])
+    for _ in range(12):
+        moves = env.observation["goal_hint"].argmax(dim=-1)
+        env.step(moves)
+        other.step(moves)
+        assert torch.equal(env.observation["goal_hint"], other.observation["goal_hint"])
+    del saved["goal_hint"]
+    with pytest.raises(ValueError, match="no goal-hint planner state"):
+        other.load_state_dict(saved)
+
+
+def test_the_goal_hint_model_reads_the_observations_hint_and_refuses_an_observation_without_one():
+    policy_env = goal_env(WORLD, 3)
+    observation = policy_env.reset(seed=1)
+    network = train_config(load_config("piloc", GOAL)).network
+    assert network.egocentric.plan_hint_source == "frontier-goal"
+    from piloc.train.models import build_model
+
+    model = build_model(network, observation, WORLD.pheromone_max)
+    inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+    assert torch.equal(inputs["hint"], observation["goal_hint"])
+    # The hint is an input: another hint gives other logits.
+    other = observation["goal_hint"].roll(1, dims=-1)
+    assert not torch.equal(model.logits(observation["grid"], observation["pheromone"], observation["goal_hint"]),
+                           model.logits(observation["grid"], observation["pheromone"], other))
+    with pytest.raises(ValueError, match="has no 'goal_hint'"):
+        model.prepare(observation["grid"], observation["pheromone"])
+
+
+def test_the_goal_hint_source_needs_the_hint_and_is_one_of_two():
+    with pytest.raises(ConfigError, match="needs plan_hint=true"):
+        EgocentricModelConfig(plan_hint_source="frontier-goal").validate()
+    with pytest.raises(ConfigError, match="plan_hint_source"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="teammate").validate()
+
+
+def test_a_goal_hint_model_trains_resumes_exactly_and_its_policy_file_plays_on_the_hint(tmp_path):
+    config = tiny_config(network=GOAL_NET, total_env_steps=4 * 8 * 6)
+    train(config, WORLD, tmp_path / "straight", env_factory=goal_env)
+
+    def kill_after_three(update, row):
+        if update == 3:
+            raise Killed
+
+    with pytest.raises(Killed):
+        train(config, WORLD, tmp_path / "resumed", env_factory=goal_env, on_update=kill_after_three)
+    train(config, WORLD, tmp_path / "resumed", resume=True, env_factory=goal_env)
+    straight = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)
+    resumed = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=False)
+    for name, weight in straight["model"].items():
+        assert torch.equal(weight, resumed["model"][name]), name
+    for name, tensor in straight["env"]["goal_hint"]["planner"].items():
+        assert torch.equal(tensor, resumed["env"]["goal_hint"]["planner"][name]), name
+
+    policy = load_policy(tmp_path / "straight" / "policy.pt")
+    assert policy.model.hint_source == "frontier-goal"
+    observation = goal_env(WORLD, 3).reset(seed=0)
+    assert policy.act(observation, deterministic=True).shape == (3, WORLD.n_agents)
+    with pytest.raises(ValueError, match="has no 'goal_hint'"):
+        policy.act({key: value for key, value in observation.items() if key != "goal_hint"})
+    # The evaluator gives a policy that reads the hint an env that plans it, whatever the experiment's model.
+    played = CheckpointPolicy(str(tmp_path / "straight" / "policy.pt"), seed=0)
+    assert played.reads_goal_hint
+    config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
+    assert train_config(config).network.egocentric.plan_hint_source == "own-map"
+    result = evaluate(config, played, eval_config(config, seed=0))
+    assert len(result.episodes["success"]) == 3
+
+
+@pytest.mark.parametrize("algo", ["masac", "qmix"])
+def test_offpolicy_learners_replay_the_goal_hint_they_acted_on(tmp_path, algo):
+    from test_offpolicy import offpolicy_config
+
+    train(offpolicy_config(algo, network=GOAL_NET), WORLD, tmp_path, env_factory=goal_env)
+    saved = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    stored = saved["replay"]["observation"]["goal_hint"]                  # [capacity, B, U, 4]
+    rows = min(saved["replay"]["rows_written"], stored.shape[0])
+    assert saved["learner"]["gradient_steps"] > 0, "the run learned from replayed hints"
+    sums = stored[:rows].sum(dim=-1)
+    assert bool(((sums == 0) | (sums == 1)).all()) and bool((sums == 1).any()), "one-hot hints were stored"
