@@ -37,6 +37,11 @@ cell), concatenated with the two views' features. With ``plan_hint_bias``
 (``model=egocentric-hint-bias``) a learned weight, starting at that value,
 also adds the one-hot hint to the logits (:class:`HintBiasedNet`): training
 then starts from "mostly follow the hint" rather than from uniform moves.
+With ``plan_hint_source=frontier-goal`` (``model=egocentric-lean-goal``) the
+hint is not searched here but read from the observation's ``goal_hint``:
+the next move of the Frontier planner that the environment runs beside the
+policy (:mod:`piloc.env.goal_hint`), with a goal held until it is seen and
+claims between agents that can talk.
 
 The critic (centralised training) reads the same two views cut from the
 **global state** around each agent: the union of all agents' maps, every
@@ -229,7 +234,8 @@ class EgocentricActorCritic(nn.Module):
                 raise ValueError("this model reads the Frontier goal hint (plan_hint_source=frontier-goal) but the "
                                  "observation has no 'goal_hint': build the env from a config with that model "
                                  "(piloc.env.build.make_env adds it)")
-            inputs["hint"] = goal_hint.reshape(e, u, planning.N_MOVES).to(torch.float32)
+            # A copy: the observation's tensor is the env's buffer, rewritten by the next step.
+            inputs["hint"] = goal_hint.reshape(e, u, planning.N_MOVES).to(torch.float32, copy=True)
         elif self.uses_hint:
             inputs["hint"] = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES)
         if state is not None and self.reads_state:

@@ -21,6 +21,9 @@ agent's own observation only (execution stays decentralised):
 * the hint is the first move of the BFS-tree path to the goal, one-hot
   float32 ``[4]``; all zeros when no cell but the agent's own is reachable.
 
+``plan_hint_source=frontier-goal`` replaces this search by the Frontier
+planner's next move, with its goal memory and claims (:mod:`piloc.env.goal_hint`).
+
 The network decides what to do with it: follow it, or not (towards a
 teammate's unexplored side, away from the pheromone). Results do not depend
 on the thread count: each sample's search is serial and its order fixed.
