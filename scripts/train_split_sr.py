@@ -32,11 +32,14 @@ def play(files: list[str], scenarios: int, seed: int, experiment: str = "piloc",
         raise ValueError(f"--seed {seed} drew the scenarios that chose the files (validation {USED_SEEDS[0]}, "
                          f"--select {USED_SEEDS[1]}); choose another seed")
     config = load_config(experiment, list(overrides))
-    env = make_env(config, scenarios, split="train", autoreset=False)
+    policies = [CheckpointPolicy(path) for path in files]
+    # A file that reads the Frontier goal hint needs an env that plans it (the others ignore it).
+    hinted = any(policy.reads_goal_hint for policy in policies)
+    env = make_env(config, scenarios, split="train", autoreset=False, goal_hint=True if hinted else None)
     validator = Validator(env, scenarios, seed, int(config.world.max_steps))
     rows = []
-    for path in files:
-        result = validator.run(CheckpointPolicy(path))
+    for path, policy in zip(files, policies):
+        result = validator.run(policy)
         rows.append((path, round(result.success_rate * scenarios), scenarios, result.average_steps))
     return rows
 
