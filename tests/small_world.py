@@ -38,6 +38,28 @@ class Killed(Exception):
     pass
 
 
+def straight_and_resumed(config, run_root, env_factory, kill_at: int = 3):
+    """Train ``config`` once straight, once killed after update ``kill_at`` and resumed; both final checkpoints.
+
+    Returns ``(straight, resumed)``, the ``checkpoint.pt`` dicts of
+    ``run_root/straight`` and ``run_root/resumed``.
+    """
+    import pytest
+
+    from piloc.train.mappo import train
+
+    train(config, WORLD, run_root / "straight", env_factory=env_factory)
+
+    def kill(update, row):
+        if update == kill_at:
+            raise Killed
+
+    with pytest.raises(Killed):
+        train(config, WORLD, run_root / "resumed", env_factory=env_factory, on_update=kill)
+    train(config, WORLD, run_root / "resumed", resume=True, env_factory=env_factory)
+    return tuple(torch.load(run_root / name / "checkpoint.pt", weights_only=False) for name in ("straight", "resumed"))
+
+
 def mean_return(policy, batch=64, seed=12345):
     env = make_env(load_config("piloc"), batch, world=WORLD, maps=MAPS, autoreset=False)
     observation = env.reset(seed=seed)

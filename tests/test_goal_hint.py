@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import pytest
 import torch
-from small_world import MAPS, TINY_NET, WORLD, Killed
+from small_world import MAPS, TINY_NET, WORLD, straight_and_resumed
 from test_train import tiny_config
 
 from piloc.config import ConfigError, load_config, train_config
@@ -98,17 +98,7 @@ def test_the_goal_hint_source_needs_the_hint_and_is_one_of_two():
 
 def test_a_goal_hint_model_trains_resumes_exactly_and_its_policy_file_plays_on_the_hint(tmp_path):
     config = tiny_config(network=GOAL_NET, total_env_steps=4 * 8 * 6)
-    train(config, WORLD, tmp_path / "straight", env_factory=goal_env)
-
-    def kill_after_three(update, row):
-        if update == 3:
-            raise Killed
-
-    with pytest.raises(Killed):
-        train(config, WORLD, tmp_path / "resumed", env_factory=goal_env, on_update=kill_after_three)
-    train(config, WORLD, tmp_path / "resumed", resume=True, env_factory=goal_env)
-    straight = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)
-    resumed = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=False)
+    straight, resumed = straight_and_resumed(config, tmp_path, goal_env)
     for name, weight in straight["model"].items():
         assert torch.equal(weight, resumed["model"][name]), name
     for name, tensor in straight["env"]["goal_hint"]["planner"].items():

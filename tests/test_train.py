@@ -5,7 +5,7 @@ import math
 
 import pytest
 import torch
-from small_world import MAPS, TINY_NET, WORLD, Killed, mean_return, tiny_env
+from small_world import MAPS, TINY_NET, WORLD, mean_return, straight_and_resumed, tiny_env
 
 from piloc.config import load_config
 from piloc.env.build import make_env
@@ -72,18 +72,7 @@ def test_a_finished_run_folder_is_not_overwritten_without_resume(tmp_path):
 
 def test_resuming_after_a_kill_gives_identical_weights(tmp_path):
     config = tiny_config(total_env_steps=4 * 8 * 6)
-    train(config, WORLD, tmp_path / "straight", env_factory=tiny_env)
-
-    def kill_after_three(update, row):
-        if update == 3:
-            raise Killed
-
-    with pytest.raises(Killed):
-        train(config, WORLD, tmp_path / "resumed", env_factory=tiny_env, on_update=kill_after_three)
-    train(config, WORLD, tmp_path / "resumed", resume=True, env_factory=tiny_env)
-
-    straight = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)
-    resumed = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=False)
+    straight, resumed = straight_and_resumed(config, tmp_path, tiny_env)
     assert resumed["update"] == straight["update"] == 6
     assert straight["curriculum"]["limit"] > config.curriculum_start, "the curriculum moved during the test"
     for name, weight in straight["model"].items():

@@ -324,7 +324,8 @@ class PilocEnv:
         done = end != K.END_RUNNING
         if some_stopped:
             done &= mask != 0
-        if bool(done.any()):
+        ended = bool(done.any())
+        if ended:
             ids = done.nonzero().squeeze(1)
             info["final"] = {
                 "env_ids": ids,
@@ -344,8 +345,7 @@ class PilocEnv:
             # After the auto-reset: a new episode's first hint is planned on its first
             # observation. (info["final"]'s copy holds the last step's hint, which no
             # state critic reads.)
-            restarted = self.autoreset and bool(done.any())
-            self.goal_hint.update(done.to(torch.uint8) if restarted else None)
+            self.goal_hint.update(done.to(torch.uint8) if ended and self.autoreset else None)
         return self.observation, reward, terminated, truncated, info
 
     # ------------------------------------------------------------ exact resume
