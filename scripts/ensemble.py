@@ -52,11 +52,18 @@ class AveragedPolicy:
         hint_offset: added to each actor's learned plan-hint weight (the
             ``hint_weight * hint`` term of ``HintBiasedNet``); 0 leaves the
             files as trained. A file without that weight is refused.
+        temperature: divides every file's logits before the softmax; below 1
+            a sample is nearer the most probable move, 1 leaves the files as
+            trained (must be > 0; the greedy limit is ``deterministic``).
     """
 
-    def __init__(self, paths: list[str], deterministic: bool = False, seed: int = 0, hint_offset: float = 0.0):
+    def __init__(self, paths: list[str], deterministic: bool = False, seed: int = 0, hint_offset: float = 0.0,
+                 temperature: float = 1.0):
         if not paths:
             raise ValueError("AveragedPolicy needs at least one policy file")
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}; for the most probable move use deterministic")
+        self.temperature = float(temperature)
         self.models = [load_model(path) for path in paths]
         for path, model in zip(paths, self.models):
             if model.trained_by == "qmix":
@@ -81,7 +88,8 @@ class AveragedPolicy:
         """float32 [B, U, 4]: the mean over files of each agent's action probabilities (masked moves stay 0)."""
         grid, pheromone, hint = observation["grid"], observation.get("pheromone"), observation.get("goal_hint")
         with torch.no_grad():
-            total = sum(torch.softmax(model.logits(grid, pheromone, hint).float(), dim=-1) for model in self.models)
+            total = sum(torch.softmax(model.logits(grid, pheromone, hint).float() / self.temperature, dim=-1)
+                        for model in self.models)
         return total / len(self.models)
 
     def act(self, observation: dict[str, torch.Tensor], env) -> torch.Tensor:

@@ -4,6 +4,7 @@ import warnings
 
 import numpy as np
 import pytest
+import torch
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from piloc.env.pettingzoo import PilocParallelEnv
@@ -224,3 +225,29 @@ def test_infos_hold_the_same_keys_from_reset_to_the_episode_end(env):
             returns[agent] += rewards[agent]
             assert info["episode_return"] == pytest.approx(returns[agent], abs=1e-4)
     assert all(info["episode_length"] == MAX_STEPS for info in infos.values())
+
+
+def test_the_goal_hint_is_in_spaces_and_observations_when_the_env_plans_it(maps):
+    from piloc.config import load_config
+    from piloc.env.build import make_env as make_batched
+
+    hinted = PilocParallelEnv(WorldConfig(max_steps=MAX_STEPS), maps, goal_hint=True)
+    twin = make_batched(load_config("piloc"), 1, autoreset=False, maps=maps, world=WorldConfig(max_steps=MAX_STEPS),
+                        goal_hint=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(hinted, num_cycles=MAX_STEPS)
+    obs, _ = hinted.reset(seed=3)
+    batched = twin.reset(seed=3)
+    for t in range(MAX_STEPS):
+        for i, agent in enumerate(hinted.agents):
+            assert hinted.observation_space(agent).contains(obs[agent])
+            np.testing.assert_array_equal(obs[agent]["goal_hint"], batched["goal_hint"][0, i].numpy())
+        # Follow the hint (an agent without a goal moves left): both envs stay in step.
+        moves = {agent: int(np.argmax(obs[agent]["goal_hint"])) for agent in hinted.agents}
+        obs, _, terminated, truncated, _ = hinted.step(moves)
+        batched = twin.step(torch.tensor([[moves[a] for a in sorted(moves)]]))[0]
+        if not hinted.agents:
+            break
+    assert t > 5, "the episode ran long enough to compare hints over several steps"
+    assert "goal_hint" not in make_env(maps).observation_space("agent_0").keys()

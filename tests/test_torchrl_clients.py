@@ -206,3 +206,27 @@ def test_bench_clients_refuses_a_target_count_below_one():
     add_arguments(parser)
     with pytest.raises(ValueError, match="--targets must be positive"):
         run(parser.parse_args(["--targets", "0"]))
+
+
+def test_the_native_env_carries_the_goal_hint_when_the_env_plans_it():
+    from piloc.config import load_config
+    from piloc.env.build import make_env
+    from piloc.env.torchrl_env import PilocTorchRLEnv
+
+    world, maps = WorldConfig(max_steps=20), load_dungeon("test").grids[:8]
+    native = PilocTorchRLEnv(4, world=world, maps=maps, seed=5, goal_hint=True)
+    twin = make_env(load_config("piloc"), 4, world=world, maps=maps, goal_hint=True)
+    check_env_specs(native)
+    rollout = native.rollout(25, break_when_any_done=False)
+    observation = twin.reset(seed=5)
+    for t in range(25):
+        assert torch.equal(rollout["agents", "observation", "goal_hint"][:, t], observation["goal_hint"])
+        observation, *_, info = twin.step(rollout["agents", "action"][:, t])
+        expected = observation["goal_hint"].clone()
+        if "final" in info:
+            expected[info["final"]["env_ids"]] = info["final"]["observation"]["goal_hint"]
+        assert torch.equal(rollout["next", "agents", "observation", "goal_hint"][:, t], expected)
+    assert rollout["next", "done"].any(), "the rollout crossed an episode end"
+    assert rollout["agents", "observation", "goal_hint"].sum(-1).max() == 1, "one-hot hints"
+    plain = PilocTorchRLEnv(2, world=world, maps=maps)
+    assert ("agents", "observation", "goal_hint") not in plain.full_observation_spec.keys(True, True)

@@ -15,6 +15,10 @@ pheromone ceiling:
     - ``pheromone`` float32 [l, l]: the pheromone window, in ``[0, P_max]``
       (the field is clipped at ``P_max`` before it evaporates); absent when
       ``world.pheromone_observation`` is False.
+    - ``goal_hint`` float32 [4]: the Frontier planner's next move as a
+      one-hot (zeros without a goal, :mod:`piloc.env.goal_hint`); only when
+      the env plans it (an experiment whose model reads it, such as
+      ``model=egocentric-lean-goal``, or ``goal_hint=True``).
     - ``action_mask`` int8 [4]: 1 for the moves (left, up, right, down)
       the agent's own obstacle map allows (:mod:`piloc.env.action_mask`),
       under the name PettingZoo and TorchRL clients look for. It is advice:
@@ -77,7 +81,7 @@ class PilocParallelEnv(ParallelEnv):
             terms, fallback planner) the environment uses, when ``config`` is
             world settings; default ``"piloc"``.
         build_options: passed to :func:`piloc.env.build.make_env` (``split``,
-            ``fallback``, ``backend``, ``threads``), except ``batch_size``
+            ``fallback``, ``backend``, ``threads``, ``goal_hint``), except ``batch_size``
             and ``autoreset``, which this wrapper fixes at 1 and False.
     """
 
@@ -107,12 +111,15 @@ class PilocParallelEnv(ParallelEnv):
         self.possible_agents = [f"agent_{i}" for i in range(config.n_agents)]
         self.agents: list[str] = []
         self._agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        # The "-ph" ablation (world.pheromone_observation=False) drops the window.
-        self._observation_keys = [key for key in ("grid", "pheromone") if key in self.piloc_env.observation]
+        # The "-ph" ablation (world.pheromone_observation=False) drops the window;
+        # the goal hint is there only when the env plans it.
+        self._observation_keys = [key for key in ("grid", "pheromone", "goal_hint")
+                                  if key in self.piloc_env.observation]
         self._observation_keys.append("action_mask")
         boxes = {
             "grid": lambda: spaces.Box(0, 255, (3, n, n), np.uint8),
             "pheromone": lambda: spaces.Box(0.0, float(config.pheromone_max), (side, side), np.float32),
+            "goal_hint": lambda: spaces.Box(0.0, 1.0, (len(ACTION_NAMES),), np.float32),
             "action_mask": lambda: spaces.MultiBinary(len(ACTION_NAMES)),
         }
         # One space object per agent, built once: PettingZoo requires the same

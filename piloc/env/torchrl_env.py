@@ -9,6 +9,10 @@ reads and writes (TorchRL's multi-agent layout, one group ``"agents"``):
   ``("agents", "observation", "pheromone")`` float32 [B, U, l, l] (absent
   in the ``-ph`` ablation): each agent's maps and pheromone window, codes
   as in :mod:`piloc.env`;
+* ``("agents", "observation", "goal_hint")`` float32 [B, U, 4], only when the
+  env plans it (a model that reads it, such as ``model=egocentric-lean-goal``,
+  or ``goal_hint=True``): the Frontier planner's next move, one-hot
+  (:mod:`piloc.env.goal_hint`);
 * ``("agents", "action_mask")`` bool [B, U, 4]: the moves the agent's own
   obstacle map allows (:mod:`piloc.env.action_mask`); the action spec is
   masked with it, so ``rand_action`` keeps to it;
@@ -61,7 +65,7 @@ class PilocTorchRLEnv(EnvBase):
         maps: a ``MapSet`` or bool [M, N, N] map pool instead of the experiment's.
         seed: the seed of the first :meth:`reset` (``set_seed`` changes it).
         build_options: passed to :func:`piloc.env.build.make_env` (``split``,
-            ``fallback``, ``threads``), except ``autoreset``, which is on.
+            ``fallback``, ``threads``, ``goal_hint``), except ``autoreset``, which is on.
     """
 
     batch_locked = True
@@ -89,11 +93,13 @@ class PilocTorchRLEnv(EnvBase):
     def _make_specs(self) -> None:
         env, cfg = self.piloc_env, self.piloc_env.config
         B, U, N = env.batch_size, env.n_agents, cfg.map_size
-        self.observation_keys_present = [key for key in ("grid", "pheromone") if key in env.observation]
+        self.observation_keys_present = [key for key in ("grid", "pheromone", "goal_hint") if key in env.observation]
         per_agent = {"grid": Bounded(0, 255, (B, U, 3, N, N), dtype=torch.uint8)}
         if "pheromone" in self.observation_keys_present:
             side = cfg.window
             per_agent["pheromone"] = Bounded(0.0, float(cfg.pheromone_max), (B, U, side, side), dtype=torch.float32)
+        if "goal_hint" in self.observation_keys_present:
+            per_agent["goal_hint"] = Bounded(0.0, 1.0, (B, U, 4), dtype=torch.float32)
         self.observation_spec = Composite({
             GROUP: Composite({
                 "observation": Composite(per_agent, shape=(B, U)),
@@ -196,8 +202,9 @@ class PilocTorchRLEnv(EnvBase):
         # while the spec must hold what the next action is drawn from (the new episodes' first).
         self.action_spec[GROUP, "action"].update_mask(mask.clone())
         per_agent = {"grid": grid}
-        if "pheromone" in self.observation_keys_present:
-            per_agent["pheromone"] = env.observation["pheromone"].clone()
+        for key in ("pheromone", "goal_hint"):
+            if key in self.observation_keys_present:
+                per_agent[key] = env.observation[key].clone()
         return self._as_tensordict(per_agent, mask, env.observation["state"].clone(),
                                    env.sim.targets_found.to(torch.int64).unsqueeze(-1))
 
