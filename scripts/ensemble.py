@@ -19,7 +19,9 @@ averaged policy of a single file acts exactly as that file does.
     python scripts/ensemble.py piloc/policies/piloc.pt --seeds 0 1 2 3 4 5 6 7 8 9 10 11 --hint-offset 1
 
 plays the file as it is, then with ``hint_weight + 1``: does the actor
-follow its plan hint too little or too much?
+follow its plan hint too little or too much? ``--temperature T`` likewise
+plays each file a second time with its logits divided by ``T``: are the
+sampled policy's failures draws that a sharper policy would not make?
 
 docs/how-to/train.md ("Three files averaged") reports what it measured.
 """
@@ -130,10 +132,14 @@ def main() -> None:
     parser.add_argument("--frontier", action="store_true", help="also play Frontier and compare it pair by pair")
     parser.add_argument("--hint-offset", type=float, default=0.0,
                         help="also play each file with this added to its learned plan-hint weight")
+    parser.add_argument("--temperature", type=float, default=1.0,
+                        help="also play each file with its logits divided by this (> 0; 1: not at all)")
     parser.add_argument("--experiment", default="piloc")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="a config override, e.g. eval.max_steps=300 (repeatable)")
     args = parser.parse_args()
+    if not args.temperature > 0:
+        parser.error(f"--temperature must be > 0, got {args.temperature}; for the most probable move give --greedy")
     played = lambda make: failures(make, args.seeds, args.experiment, args.override)  # noqa: E731
     failed_by_file = []
     for path in args.files:
@@ -146,6 +152,12 @@ def main() -> None:
                 lambda seed, path=path: AveragedPolicy([path], args.greedy, seed, hint_offset=offset))
             print(f"{path} with hint weight {offset:+g}: {len(moved_failed)} failures in {episodes} "
                   f"({1 - len(moved_failed) / episodes:.2%}), AS {moved_steps:.2f}", flush=True)
+        if args.temperature != 1.0:
+            temperature = args.temperature
+            cooled, _, cooled_steps = played(
+                lambda seed, path=path: AveragedPolicy([path], args.greedy, seed, temperature=temperature))
+            print(f"{path} at temperature {temperature:g}: {len(cooled)} failures in {episodes} "
+                  f"({1 - len(cooled) / episodes:.2%}), AS {cooled_steps:.2f}", flush=True)
     shared = overlap(failed_by_file)
     print("scenarios failed by exactly k files: " + ", ".join(f"k={k}: {n}" for k, n in shared.items()))
     averaged, episodes, steps = played(lambda seed: AveragedPolicy(args.files, args.greedy, seed))

@@ -166,3 +166,23 @@ def test_ensemble_hint_offset_moves_probability_onto_the_hint_and_refuses_models
                                as_trained.probabilities(observation))
     with pytest.raises(ValueError, match="no learned plan-hint weight"):
         script.AveragedPolicy([str(policies / "piloc-paper.pt")], hint_offset=1.0)
+
+
+def test_ensemble_temperature_sharpens_each_agents_distribution_and_refuses_a_non_positive_one():
+    script = load_script("ensemble")
+    path = str(SCRIPTS.parent / "piloc" / "policies" / "piloc.pt")
+    env = make_env(load_config("piloc", OVERRIDES), 4, split="train", autoreset=False)
+    map_ids, env_seeds = draw_scenarios(3, 4, env.sim.n_maps)
+    observation = env.reset(seed=[int(s) for s in env_seeds], map_ids=map_ids)
+    as_trained = script.AveragedPolicy([path]).probabilities(observation)
+    torch.testing.assert_close(script.AveragedPolicy([path], temperature=1.0).probabilities(observation), as_trained)
+    cooled = script.AveragedPolicy([path], temperature=0.5).probabilities(observation)
+    # softmax(z / 0.5) is softmax(z) squared, renormalised; masked moves stay at 0.
+    expected = as_trained ** 2 / (as_trained ** 2).sum(dim=-1, keepdim=True)
+    torch.testing.assert_close(cooled, expected)
+    assert bool((cooled[as_trained == 0] == 0).all())
+    best = as_trained.argmax(dim=-1, keepdim=True)
+    assert bool((cooled.gather(-1, best) >= as_trained.gather(-1, best) - 1e-6).all())
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="temperature must be > 0"):
+            script.AveragedPolicy([path], temperature=bad)
