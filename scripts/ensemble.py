@@ -23,7 +23,7 @@ follow its plan hint too little or too much? ``--temperature T`` likewise
 plays each file a second time with its logits divided by ``T``: are the
 sampled policy's failures draws that a sharper policy would not make?
 
-docs/how-to/train.md ("Three files averaged") reports what it measured.
+docs/how-to/train.md ("Three files averaged", "A sharper sample") reports what it measured.
 """
 
 import argparse

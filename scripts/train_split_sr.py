@@ -7,11 +7,20 @@ of different runs can be compared before the test split is looked at:
 
     python scripts/train_split_sr.py piloc/policies/piloc.pt DIR/other.pt --scenarios 3072 --seed 3000
 
-docs/how-to/train.md ("Long maps more often") reports what it measured.
+``--temperature T`` and ``--hint-offset D`` play the files through
+``scripts/ensemble.py``'s ``AveragedPolicy`` with their logits divided by T or
+their learned hint weight moved by D, so those evaluation settings can be
+chosen here, before the test split is looked at:
+
+    python scripts/train_split_sr.py piloc/policies/piloc.pt --scenarios 2048 --seed 3000 --temperature 0.6
+
+docs/how-to/train.md ("Long maps more often", "A sharper sample") reports what it measured.
 """
 
 import argparse
 import os
+import sys
+from pathlib import Path
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
@@ -26,13 +35,28 @@ from piloc.train.validation import Validator  # noqa: E402
 USED_SEEDS = (TrainConfig().validation_seed, SELECTION_SEED)
 
 
-def play(files: list[str], scenarios: int, seed: int, experiment: str = "piloc", overrides=()) -> list[tuple]:
-    """``(file, successes, scenarios, AS)`` for each policy file, all on the same ``scenarios`` train-split scenarios."""
+def policies_for(files: list[str], temperature: float = 1.0, hint_offset: float = 0.0) -> list:
+    """The evaluator policies that play ``files``: each file as it is, or, with ``temperature`` other than 1 or a
+    ``hint_offset``, ``AveragedPolicy([file], temperature=..., hint_offset=...)`` of scripts/ensemble.py."""
+    if temperature == 1.0 and not hint_offset:
+        return [CheckpointPolicy(path) for path in files]
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ensemble import AveragedPolicy
+
+    return [AveragedPolicy([path], temperature=temperature, hint_offset=hint_offset) for path in files]
+
+
+def play(files: list[str], scenarios: int, seed: int, experiment: str = "piloc", overrides=(),
+         temperature: float = 1.0, hint_offset: float = 0.0) -> list[tuple]:
+    """``(file, successes, scenarios, AS)`` for each policy file, all on the same ``scenarios`` train-split scenarios.
+
+    ``temperature`` and ``hint_offset``: how the files play (:func:`policies_for`).
+    """
     if seed in USED_SEEDS:
         raise ValueError(f"--seed {seed} drew the scenarios that chose the files (validation {USED_SEEDS[0]}, "
                          f"--select {USED_SEEDS[1]}); choose another seed")
     config = load_config(experiment, list(overrides))
-    policies = [CheckpointPolicy(path) for path in files]
+    policies = policies_for(files, temperature, hint_offset)
     # A file that reads the Frontier goal hint needs an env that plans it (the others ignore it).
     hinted = any(policy.reads_goal_hint for policy in policies)
     env = make_env(config, scenarios, split="train", autoreset=False, goal_hint=True if hinted else None)
@@ -49,8 +73,11 @@ def main() -> None:
     parser.add_argument("files", nargs="+", help="policy files (policy.pt, policy-best.pt or shipped NAME.pt)")
     parser.add_argument("--scenarios", type=int, default=3072)
     parser.add_argument("--seed", type=int, default=3000)
+    parser.add_argument("--temperature", type=float, default=1.0, help="divide the files' logits by this (> 0)")
+    parser.add_argument("--hint-offset", type=float, default=0.0, help="add this to each file's learned hint weight")
     args = parser.parse_args()
-    for path, successes, scenarios, steps in play(args.files, args.scenarios, args.seed):
+    rows = play(args.files, args.scenarios, args.seed, temperature=args.temperature, hint_offset=args.hint_offset)
+    for path, successes, scenarios, steps in rows:
         print(f"{path}: SR {successes / scenarios:.2%} ({successes} of {scenarios}), AS {steps:.2f}", flush=True)
 
 

@@ -85,6 +85,25 @@ def test_train_split_sr_plays_every_file_on_the_same_fresh_scenarios_and_refuses
             script.play([policy], scenarios=6, seed=used)
 
 
+def test_train_split_sr_plays_a_sharper_or_hint_moved_file_through_ensembles_averaged_policy():
+    from piloc.train.validation import Validator
+
+    script = load_script("train_split_sr")
+    policy = str(SCRIPTS.parent / "piloc" / "policies" / "piloc.pt")
+    plain, = script.policies_for([policy])
+    assert isinstance(plain, script.CheckpointPolicy)
+    sharper, = script.policies_for([policy], temperature=0.5)
+    assert type(sharper).__name__ == "AveragedPolicy" and sharper.temperature == 0.5
+    moved, = script.policies_for([policy], hint_offset=1.0)
+    weight = float(plain.loaded.model.actor.hint_weight)
+    assert float(moved.models[0].actor.hint_weight) == pytest.approx(weight + 1.0) and moved.temperature == 1.0
+    # play() plays what policies_for built.
+    rows = script.play([policy], scenarios=6, seed=3000, overrides=OVERRIDES, temperature=0.5)
+    env = make_env(load_config("piloc", OVERRIDES), 6, split="train", autoreset=False)
+    expected = Validator(env, 6, 3000, 40).run(sharper)
+    assert rows == [(policy, round(expected.success_rate * 6), 6, expected.average_steps)]
+
+
 EVAL_OVERRIDES = ["eval.scenarios=6", "eval.max_steps=40"]
 
 
