@@ -158,16 +158,21 @@ def main() -> None:
                 lambda seed, path=path: AveragedPolicy([path], args.greedy, seed, temperature=temperature))
             print(f"{path} at temperature {temperature:g}: {len(cooled)} failures in {episodes} "
                   f"({1 - len(cooled) / episodes:.2%}), AS {cooled_steps:.2f}", flush=True)
-    shared = overlap(failed_by_file)
-    print("scenarios failed by exactly k files: " + ", ".join(f"k={k}: {n}" for k, n in shared.items()))
-    averaged, episodes, steps = played(lambda seed: AveragedPolicy(args.files, args.greedy, seed))
-    print(f"averaged ({len(args.files)} files): {len(averaged)} failures in {episodes} "
-          f"({1 - len(averaged) / episodes:.2%}), AS {steps:.2f}", flush=True)
+    if len(args.files) > 1:
+        shared = overlap(failed_by_file)
+        print("scenarios failed by exactly k files: " + ", ".join(f"k={k}: {n}" for k, n in shared.items()))
+        averaged, episodes, steps = played(lambda seed: AveragedPolicy(args.files, args.greedy, seed))
+        print(f"averaged ({len(args.files)} files): {len(averaged)} failures in {episodes} "
+              f"({1 - len(averaged) / episodes:.2%}), AS {steps:.2f}", flush=True)
+    else:
+        # The average of one file acts exactly as the file (tested), so it is not played again.
+        averaged = failed_by_file[0]
     if args.frontier:
         frontier, _, frontier_steps = played(lambda seed: FrontierBaseline())
         wins, losses = len(frontier - averaged), len(averaged - frontier)
         print(f"Frontier: {len(frontier)} failures in {episodes} ({1 - len(frontier) / episodes:.2%}), "
-              f"AS {frontier_steps:.2f}; averaged against Frontier: pairs won / lost {wins} / {losses}, "
+              f"AS {frontier_steps:.2f}; {'averaged' if len(args.files) > 1 else 'the file'} against Frontier: "
+              f"pairs won / lost {wins} / {losses}, "
               f"McNemar p {sign_test(wins, losses):.3f}")
 
 

@@ -205,3 +205,19 @@ def test_ensemble_temperature_sharpens_each_agents_distribution_and_refuses_a_no
     for bad in (0.0, -1.0):
         with pytest.raises(ValueError, match="temperature must be > 0"):
             script.AveragedPolicy([path], temperature=bad)
+
+
+def test_ensemble_plays_one_file_once_and_compares_it_with_frontier(monkeypatch, capsys):
+    script = load_script("ensemble")
+    policy = str(SCRIPTS.parent / "piloc" / "policies" / "piloc.pt")
+    played = []
+    real_failures = script.failures
+    monkeypatch.setattr(script, "failures", lambda make, *rest: played.append(make) or real_failures(make, *rest))
+    argv = ["ensemble.py", policy, "--seeds", "0", "--frontier"]
+    for override in EVAL_OVERRIDES:
+        argv += ["--override", override]
+    monkeypatch.setattr("sys.argv", argv)
+    script.main()
+    out = capsys.readouterr().out
+    assert len(played) == 2, "the file once, then Frontier: the average of one file is not played again"
+    assert "averaged (" not in out and "the file against Frontier: pairs won / lost" in out
