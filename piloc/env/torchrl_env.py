@@ -201,10 +201,8 @@ class PilocTorchRLEnv(EnvBase):
         # The spec keeps its own copy: a step writes the finished worlds' last masks over these rows,
         # while the spec must hold what the next action is drawn from (the new episodes' first).
         self.action_spec[GROUP, "action"].update_mask(mask.clone())
-        per_agent = {"grid": grid}
-        for key in ("pheromone", "goal_hint"):
-            if key in self.observation_keys_present:
-                per_agent[key] = env.observation[key].clone()
+        per_agent = {key: grid if key == "grid" else env.observation[key].clone()
+                     for key in self.observation_keys_present}
         return self._as_tensordict(per_agent, mask, env.observation["state"].clone(),
                                    env.sim.targets_found.to(torch.int64).unsqueeze(-1))
 
