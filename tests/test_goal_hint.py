@@ -71,6 +71,31 @@ def test_the_goal_hint_round_trips_with_the_env_state():
         other.load_state_dict(saved)
 
 
+def test_a_restart_plans_the_restarted_worlds_and_leaves_the_others_planner_untouched():
+    restarted, untouched = goal_env(WORLD, 4), goal_env(WORLD, 4)
+    restarted.reset(seed=5)
+    untouched.reset(seed=5)
+    for _ in range(7):
+        moves = restarted.observation["goal_hint"].argmax(dim=-1)
+        restarted.step(moves)
+        untouched.step(moves)
+    mask = torch.tensor([True, False, True, False])
+    restarted.restart(mask)
+    keep = ~mask
+    after, before = restarted.goal_hint.state_dict(), untouched.goal_hint.state_dict()
+    assert torch.equal(after["hint"][keep], before["hint"][keep])
+    assert torch.equal(after["planner"]["plans"][keep], before["planner"]["plans"][keep])
+    searches = restarted.goal_hint.planner.search.rows_state(keep)["searches"]
+    assert torch.equal(searches, untouched.goal_hint.planner.search.rows_state(keep)["searches"]), \
+        "the others' search scratch is the last step's"
+    # Following the hints on, the others play on as if no world had restarted.
+    for _ in range(2 * WORLD.max_steps // 3):
+        hints = restarted.observation["goal_hint"].argmax(dim=-1)
+        assert torch.equal(hints[keep], untouched.observation["goal_hint"].argmax(dim=-1)[keep])
+        restarted.step(hints)
+        untouched.step(untouched.observation["goal_hint"].argmax(dim=-1))
+
+
 def test_the_goal_hint_model_reads_the_observations_hint_and_refuses_an_observation_without_one():
     policy_env = goal_env(WORLD, 3)
     observation = policy_env.reset(seed=1)

@@ -259,7 +259,7 @@ class PilocEnv:
         if bool(mask.any()):
             self._next_episodes(mask, mask.nonzero().squeeze(1))
             if self.goal_hint is not None:
-                self.goal_hint.update(mask.to(torch.uint8))
+                self.goal_hint.restart(mask)
         return self.observation
 
     def step(self, actions: torch.Tensor):

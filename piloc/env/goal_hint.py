@@ -59,6 +59,27 @@ class GoalHint:
         self.hint.scatter_(2, moves.unsqueeze(-1), has_goal.unsqueeze(-1))
         return self.hint
 
+    def restart(self, restarted: torch.Tensor) -> torch.Tensor:
+        """Plan the first step of the restarted environments' new episodes, leaving the others as they were.
+
+        The planner's kernel plans every environment at once, so the others'
+        plans, search scratch and hints are put back afterwards: their agents
+        already hold this step's hint, and planning it twice would let the
+        second search start from the first one's scratch, which the Frontier
+        baseline never does.
+
+        Args:
+            restarted: bool [B], the environments whose episode just began.
+        Returns:
+            the hint tensor, float32 [B, U, 4].
+        """
+        others = ~restarted
+        planned, hint = self.planner.search.rows_state(others), self.hint[others]
+        self.update(restarted.to(torch.uint8))
+        self.planner.search.load_rows_state(others, planned)
+        self.hint[others] = hint
+        return self.hint
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The planner's goals and the current hints, for exact resume."""
         return {"planner": self.planner.state_dict(), "hint": self.hint.clone()}

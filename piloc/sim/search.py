@@ -487,6 +487,15 @@ class GridSearch:
                                  f"({tuple(target.shape)}); was the world config changed?")
             target.copy_(state[name])
 
+    def rows_state(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Copies of the plans and search scratch of the environments ``rows`` (bool [B]) selects."""
+        return {"plans": self.plans[rows], "searches": self._searches()[rows]}
+
+    def load_rows_state(self, rows: torch.Tensor, state: dict[str, torch.Tensor]) -> None:
+        """Put back what :meth:`rows_state` copied for the same ``rows``."""
+        self.plans[rows] = state["plans"]
+        self._searches()[rows] = state["searches"]
+
     def forget(self, mask: torch.Tensor) -> None:
         """Drop the goals of every agent in the masked environments (uint8 [B])."""
         restarted = torch.as_tensor(mask, device=self.plans.device) != 0
