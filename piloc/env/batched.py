@@ -43,7 +43,12 @@ from piloc.sim import kernels as K
 from piloc.sim import reward as fused_reward
 from piloc.sim.simulator import Simulator
 
-OBSERVATION_KEYS = ("grid", "pheromone", "state")
+#: Every entry an observation can hold, in a fixed order. "pheromone" is absent
+#: in the -ph ablation and "goal_hint" present only when the env plans it
+#: (piloc.env.goal_hint); "state" is the critic's global state.
+OBSERVATION_KEYS = ("grid", "pheromone", "state", "goal_hint")
+#: The entries one agent sees (the decentralised actor's inputs).
+AGENT_OBSERVATION_KEYS = ("grid", "pheromone", "goal_hint")
 
 
 def seeds_for(seed, batch_size: int) -> torch.Tensor:
@@ -325,6 +330,14 @@ class PilocEnv:
         if some_stopped:
             done &= mask != 0
         ended = bool(done.any())
+        restarting = ended and self.autoreset
+        if self.goal_hint is not None:
+            # Every hint, the ended episodes' final one included, is planned on the state
+            # after this step's moves. The ended worlds' planner state is kept aside so
+            # their next episode is planned from it, as the Frontier baseline would
+            # (it never plans a final state).
+            kept = self.goal_hint.planner.search.rows_state(done) if restarting else None
+            self.goal_hint.update(None)
         if ended:
             ids = done.nonzero().squeeze(1)
             info["final"] = {
@@ -339,13 +352,12 @@ class PilocEnv:
             self._tell_observers(info["final"])
             if self.autoreset:
                 self._next_episodes(done, ids)
+                if self.goal_hint is not None:
+                    # A new episode's first hint is planned on its first observation.
+                    self.goal_hint.planner.search.load_rows_state(done, kept)
+                    self.goal_hint.restart(done)
             else:
                 self.active[ids] = 0
-        if self.goal_hint is not None:
-            # After the auto-reset: a new episode's first hint is planned on its first
-            # observation. (info["final"]'s copy holds the last step's hint, which no
-            # state critic reads.)
-            self.goal_hint.update(done.to(torch.uint8) if ended and self.autoreset else None)
         return self.observation, reward, terminated, truncated, info
 
     # ------------------------------------------------------------ exact resume
