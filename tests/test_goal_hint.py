@@ -8,6 +8,7 @@ from small_world import MAPS, TINY_NET, WORLD, straight_and_resumed
 from test_train import tiny_config
 
 from piloc.config import ConfigError, load_config, train_config
+from piloc.env import AGENT_OBSERVATION_KEYS, OBSERVATION_KEYS
 from piloc.env.build import make_env
 from piloc.eval.config import eval_config
 from piloc.eval.policies import CheckpointPolicy, FrontierBaseline
@@ -48,6 +49,44 @@ def test_following_the_goal_hint_is_the_frontier_baseline_step_for_step_across_a
             frontier.reset(plain, done.to(torch.uint8))
             episodes_ended += int(done.sum())
     assert episodes_ended >= 4, "auto-resets happened, and the hint planned the new episodes from their start"
+
+
+def test_an_ended_episodes_final_observation_holds_the_hint_planned_on_its_final_state():
+    guided = goal_env(WORLD, 4)
+    # The yardstick stops at the end, so its planner reads the final state.
+    plain = make_env(load_config("piloc"), 4, world=WORLD, maps=MAPS, autoreset=False)
+    observation = guided.reset(seed=9)
+    frontier = FrontierBaseline()
+    frontier.reset(plain, torch.ones(4, dtype=torch.uint8))
+    plain.reset(seed=9)
+    finals = turned = 0
+    for _ in range(WORLD.max_steps):
+        moves = observation["goal_hint"].argmax(dim=-1)
+        observation, _, _, _, info = guided.step(moves)
+        plain.step(frontier.act(None, plain))
+        if "final" not in info:
+            continue
+        ids = info["final"]["env_ids"]
+        expected = frontier.act(None, plain)[ids]                    # planned on the final state
+        final_hint = info["final"]["observation"]["goal_hint"]
+        has_goal = final_hint.sum(dim=-1) == 1
+        assert torch.equal(final_hint.argmax(dim=-1)[has_goal], expected[has_goal].to(torch.int64))
+        finals += len(ids)
+        turned += int((final_hint.argmax(dim=-1) != moves[ids])[has_goal].sum())
+        break
+    assert finals >= 1, "an episode ended within max_steps"
+    assert turned >= 1, "some final hint differs from the move just made, so a one-step-old hint would fail here"
+
+
+def test_the_observation_key_lists_name_every_entry_the_env_gives():
+    # The wrappers, the rollout storage and the replay buffer copy the entries these lists
+    # name: an entry missing from them would be dropped without a word.
+    for env in (goal_env(WORLD, 2), make_env(load_config("piloc-ph"), 2, world=replace(WORLD, pheromone_observation=False),
+                                             maps=MAPS)):
+        observation = env.reset(seed=1)
+        assert set(observation) <= set(OBSERVATION_KEYS)
+        assert set(observation) - {"state"} <= set(AGENT_OBSERVATION_KEYS)
+    assert "goal_hint" in goal_env(WORLD, 2).reset(seed=1)
 
 
 def test_the_goal_hint_round_trips_with_the_env_state():

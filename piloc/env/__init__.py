@@ -6,7 +6,7 @@
   PettingZoo clients.
 """
 
-from piloc.env.batched import OBSERVATION_KEYS, PilocEnv, RewardSum, seeds_for
+from piloc.env.batched import AGENT_OBSERVATION_KEYS, OBSERVATION_KEYS, PilocEnv, RewardSum, seeds_for
 from piloc.env.build import load_maps, make_env
 
-__all__ = ["PilocEnv", "RewardSum", "OBSERVATION_KEYS", "seeds_for", "make_env", "load_maps"]
+__all__ = ["PilocEnv", "RewardSum", "OBSERVATION_KEYS", "AGENT_OBSERVATION_KEYS", "seeds_for", "make_env", "load_maps"]

@@ -51,7 +51,7 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from piloc.env import PilocEnv
+from piloc.env import AGENT_OBSERVATION_KEYS, PilocEnv
 from piloc.env.action_mask import action_mask
 from piloc.sim import hashing
 from piloc.sim.config import WorldConfig
@@ -113,8 +113,7 @@ class PilocParallelEnv(ParallelEnv):
         self._agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
         # The "-ph" ablation (world.pheromone_observation=False) drops the window;
         # the goal hint is there only when the env plans it.
-        self._observation_keys = [key for key in ("grid", "pheromone", "goal_hint")
-                                  if key in self.piloc_env.observation]
+        self._observation_keys = [key for key in AGENT_OBSERVATION_KEYS if key in self.piloc_env.observation]
         self._observation_keys.append("action_mask")
         boxes = {
             "grid": lambda: spaces.Box(0, 255, (3, n, n), np.uint8),

@@ -50,6 +50,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from piloc.env.action_mask import action_mask, agent_cells
+from piloc.env.batched import AGENT_OBSERVATION_KEYS
 
 GROUP = "agents"
 
@@ -93,7 +94,7 @@ class PilocTorchRLEnv(EnvBase):
     def _make_specs(self) -> None:
         env, cfg = self.piloc_env, self.piloc_env.config
         B, U, N = env.batch_size, env.n_agents, cfg.map_size
-        self.observation_keys_present = [key for key in ("grid", "pheromone", "goal_hint") if key in env.observation]
+        self.observation_keys_present = [key for key in AGENT_OBSERVATION_KEYS if key in env.observation]
         per_agent = {"grid": Bounded(0, 255, (B, U, 3, N, N), dtype=torch.uint8)}
         if "pheromone" in self.observation_keys_present:
             side = cfg.window

@@ -53,6 +53,7 @@ import torch
 import torch.nn.functional as F
 from omegaconf import OmegaConf
 
+from piloc.env.batched import OBSERVATION_KEYS
 from piloc.sim.config import WorldConfig
 from piloc.train.checkpoints import (
     PREVIOUS_CHECKPOINT_NAME,
@@ -587,7 +588,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     # The network's prepared inputs (its prepare(): egocentric views or patches): cut
     # once per step for the rollout's forward pass and read by every epoch.
     T = cfg.rollout_length
-    keys = [key for key in ("grid", "pheromone", "state", "goal_hint") if key in obs]
+    keys = [key for key in OBSERVATION_KEYS if key in obs]
 
     G = world.n_targets
 

@@ -37,9 +37,7 @@ from dataclasses import dataclass
 
 import torch
 
-#: Observation entries the buffer stores, when the env gives them (``goal_hint``:
-#: with a model that reads the Frontier goal hint, piloc.env.goal_hint).
-OBSERVATION_KEYS = ("grid", "pheromone", "state", "goal_hint")
+from piloc.env.batched import OBSERVATION_KEYS
 
 
 @dataclass
