@@ -57,6 +57,10 @@ GROUPS = ("comm", "rewards", "fallback", "model", "algo", "train", "eval")
 GROUP_SECTIONS = {"model": ("train", "network"), "algo": ("train",)}
 # Groups whose choice may also be any installed plugin of this kind.
 PLUGIN_GROUPS = {"comm": "comm", "fallback": "fallback"}
+#: Groups that are presets of a few keys: chosen over a file that spells their section
+#: out (a run's config.yaml), they change only their keys. Every other group's file is
+#: a whole choice (a plugin and its options, a network) and replaces its section.
+PRESET_GROUPS = ("train", "algo")
 
 
 @dataclass
@@ -206,12 +210,41 @@ def _merge(base: DictConfig, update, where: str) -> DictConfig:
         raise ConfigError(f"{where}: key {error.full_key!r}: {error.msg.splitlines()[0]}") from error
 
 
+def _group_content(group: str, choice: str) -> DictConfig:
+    """``group/choice.yaml`` nested under the section(s) it fills, e.g. ``{"train": {"network": ...}}``."""
+    content = _group_file(group, choice)
+    for section in reversed(GROUP_SECTIONS.get(group, (group,))):
+        content = {section: content}
+    return OmegaConf.create(content)
+
+
+def _choose_over(config: DictConfig, group: str, choice: str) -> DictConfig:
+    """``config`` with ``group=choice`` applied on top of sections it already spells out.
+
+    A preset group (:data:`PRESET_GROUPS`) merges its keys in; any other group's
+    section is replaced by the schema's defaults plus the choice's file, so
+    ``comm=global`` over a run's ``comm: {name: range, params: ...}`` does not
+    keep the range plugin's options.
+    """
+    where = f"{group}/{choice}.yaml"
+    if group in PRESET_GROUPS:
+        return _merge(config, _group_content(group, choice), where)
+    fresh = _merge(schema(), _group_content(group, choice), where)
+    section = ".".join(GROUP_SECTIONS.get(group, (group,)))
+    OmegaConf.update(config, section, OmegaConf.select(fresh, section), merge=False)
+    return config
+
+
 def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     """Compose, merge and check an experiment config.
 
     Args:
         name_or_path: an experiment name under ``configs/experiment`` or a YAML path.
         overrides: ``group=choice`` or ``dotted.key=value`` strings, applied last.
+            A group choice replaces the one in the file's ``defaults`` list, so
+            the file's own keys still apply over it; for a group the list does
+            not name but the file spells out (a run's ``config.yaml``), the
+            choice is applied over the file instead (see :func:`_choose_over`).
     Returns:
         a typed (structured) OmegaConf config of :class:`ExperimentConfig`.
     Raises:
@@ -226,6 +259,7 @@ def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, .
             raise ConfigError(f"{path}: each defaults entry must look like 'group: choice', got {entry}")
         (group, choice), = entry.items()
         choices[str(group)] = str(choice)
+    listed = set(choices)
     dotted: list[str] = []
     for override in overrides:
         if "=" not in override:
@@ -235,13 +269,20 @@ def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, .
             choices[key] = value
         else:
             dotted.append(override)
+    # A choice the file's defaults list names is composed under the file (the file's
+    # own keys win, as they do over its defaults); a choice for a section the file
+    # spells out itself (a run's config.yaml has no defaults list) must come after
+    # it, or the file would silently undo it.
+    late = {group: choice for group, choice in choices.items()
+            if group not in listed and OmegaConf.select(experiment, ".".join(GROUP_SECTIONS.get(group, (group,))))
+            is not None}
     config = schema()
     for group, choice in choices.items():
-        content = _group_file(group, choice)
-        for section in reversed(GROUP_SECTIONS.get(group, (group,))):
-            content = {section: content}
-        config = _merge(config, OmegaConf.create(content), f"{group}/{choice}.yaml")
+        if group not in late:
+            config = _merge(config, _group_content(group, choice), f"{group}/{choice}.yaml")
     config = _merge(config, experiment, str(path))
+    for group, choice in late.items():
+        config = _choose_over(config, group, choice)
     if dotted:
         try:
             update = OmegaConf.from_dotlist(dotted)

@@ -3,6 +3,7 @@
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from piloc.cli import main
 from piloc.config import (
@@ -12,6 +13,7 @@ from piloc.config import (
     experiment_names,
     group_choices,
     load_config,
+    resolve_plugins,
 )
 from piloc.env.build import make_env
 
@@ -111,6 +113,24 @@ def test_overrides_apply_after_the_files():
     assert config.comm.name == "global"
     assert config.world.n_agents == 4
     assert config.rewards.collision.params.penalty == 1.5
+
+
+def test_a_group_choice_applies_over_a_file_that_spells_the_section_out(tmp_path):
+    # A run's config.yaml has no defaults list: every section is written out, and a
+    # choice on the command line must still win over it, whole.
+    saved = tmp_path / "config.yaml"
+    OmegaConf.save(resolve_plugins(load_config("piloc", ["comm=range", "comm.params.comm_range=5"])), saved)
+    config = load_config(str(saved), ["comm=global", "model=paper", "fallback=hybrid",
+                                      "rewards=paper-no-pheromone", "train=tiny"])
+    assert config.comm.name == "global" and dict(config.comm.params) == {}
+    assert config.train.network == load_config("piloc", ["model=paper"]).train.network
+    assert config.fallback.name == "hybrid"
+    assert "pheromone" not in config.rewards and "pheromone" in load_config(str(saved)).rewards
+    # A preset changes its keys only: the run's network stays.
+    assert config.train.total_env_steps == 2048
+    assert load_config(str(saved), ["train=tiny"]).train.network == load_config("piloc").train.network
+    # Where the file's defaults list names the group, its own keys still apply over the choice.
+    assert load_config("ippo", ["model=paper"]).train.network.critic_input == "local"
 
 
 def test_config_show_prints_the_resolved_config(capsys):

@@ -136,17 +136,17 @@ def test_only_the_training_env_gets_the_long_maps_more_often(tmp_path, monkeypat
 
 
 def test_resuming_refuses_a_changed_map_draw_and_accepts_a_config_from_before_it(tmp_path):
-    from piloc.cli.train import _refuse_changed_maps
+    from piloc.train.mappo import experiment_changes
 
     saved = tmp_path / "config.yaml"
     OmegaConf.save(load_config("piloc", ["maps.long_map_share=0.5"]), saved)
-    _refuse_changed_maps(saved, load_config("piloc", ["maps.long_map_share=0.5"]))
-    with pytest.raises(ValueError, match=r"maps.long_map_share: 0.5 -> 0.3.*a resumed run keeps its maps"):
-        _refuse_changed_maps(saved, load_config("piloc", ["maps.long_map_share=0.3"]))
+    assert experiment_changes(saved, load_config("piloc", ["maps.long_map_share=0.5"])) == []
+    assert experiment_changes(saved, load_config("piloc", ["maps.long_map_share=0.3"])) == [
+        "maps.long_map_share: 0.5 -> 0.3"]
     # A run folder written before the option has no such keys: they ran at their defaults.
     old = OmegaConf.to_container(load_config("piloc"))
     del old["maps"]["long_map_share"], old["maps"]["long_map_fraction"]
     OmegaConf.save(OmegaConf.create(old), saved)
-    _refuse_changed_maps(saved, load_config("piloc"))
-    with pytest.raises(ValueError, match="maps.long_map_share: 0.0 -> 0.5"):
-        _refuse_changed_maps(saved, load_config("piloc", ["maps.long_map_share=0.5"]))
+    assert experiment_changes(saved, load_config("piloc")) == []
+    assert experiment_changes(saved, load_config("piloc", ["maps.long_map_fraction=0.3"])) == [
+        "maps.long_map_fraction: 0.2 -> 0.3"]

@@ -268,6 +268,27 @@ def test_the_train_command_parses_overrides_and_runs(tmp_path, monkeypatch):
     assert validation.sim.n_maps == seen["env"].sim.n_maps
 
 
+def test_resuming_refuses_another_comm_strategy_or_map_set_and_keeps_the_run(tmp_path, capsys):
+    from piloc.cli import main
+
+    run = tmp_path / "run"
+    start = ["train", "piloc", "--run-dir", str(run), "train=tiny", "train.total_env_steps=32", "train.num_envs=4",
+             "train.rollout_length=8", "train.validate_every=0", "maps.source=rooms", "maps.count=4"]
+    assert main(start) == 0
+    recorded, checkpoint = (run / "config.yaml").read_text(), (run / "checkpoint.pt").read_bytes()
+    for change, named in (("comm=global", "comm.name: 'range' -> 'global'"),
+                          ("maps.count=5", "maps.count: 4 -> 5"),
+                          ("rewards.exploration.weight=2", "rewards.exploration.weight: 1.0 -> 2.0")):
+        assert main(["train", "--run-dir", str(run), "--resume", change]) == 2
+        assert named in capsys.readouterr().err
+        # Refused before anything is written: the run stays as it was.
+        assert (run / "config.yaml").read_text() == recorded and (run / "checkpoint.pt").read_bytes() == checkpoint
+    # Extending the budget is what a resume is for.
+    assert main(["train", "--run-dir", str(run), "--resume", "train.total_env_steps=64"]) == 0
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert int(rows[-1]["env_steps"]) == 64
+
+
 def test_the_train_command_rejects_two_experiment_names(tmp_path):
     from piloc.cli import main
 

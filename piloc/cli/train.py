@@ -66,18 +66,6 @@ def _keys(node, prefix: str = "") -> list[str]:
     return keys
 
 
-def _refuse_changed_maps(saved: Path, config) -> None:
-    """Raise ValueError when resuming would train on other maps than the run's config.yaml names."""
-    from piloc.config import MapsConfig
-
-    before = {**vars(MapsConfig()), **OmegaConf.to_container(OmegaConf.load(saved).get("maps", {}))}
-    now = OmegaConf.to_container(config.maps)
-    changed = [f"maps.{key}: {before.get(key)!r} -> {now[key]!r}" for key in sorted(now) if before.get(key) != now[key]]
-    if changed:
-        raise ValueError(f"cannot resume {saved.parent}: the maps it trains on would change ({'; '.join(changed)}); "
-                         "a resumed run keeps its maps")
-
-
 def load_experiment_run(experiment: str, overrides, run_dir: Path, resume: bool):
     """``(experiment config, train_cfg, world_cfg, env_factory, validation_env_factory)`` for ``piloc train``."""
     from piloc.config import load_config, train_config, world_config
@@ -90,9 +78,8 @@ def load_experiment_run(experiment: str, overrides, run_dir: Path, resume: bool)
             raise ValueError(f"{saved} records only train and world settings (an older run); "
                              "resume it with piloc.train.mappo.train directly")
         experiment = str(saved)
+    # piloc.train.mappo.train refuses a resume that would change the maps, plugins or rewards.
     config = load_config(experiment, overrides)
-    if resume and saved.exists():
-        _refuse_changed_maps(saved, config)
     pool = []  # the training maps, built on the first call (the long-map ranking takes seconds)
 
     def env_factory(world_cfg, batch_size):

@@ -299,6 +299,67 @@ def _check_resumable(run_dir: Path, train_cfg: TrainConfig, world_cfg: WorldConf
         )
 
 
+#: Experiment sections a resume keeps: they make the environment trained in and the
+#: validation played, so a change would splice two different runs into one curve.
+#: The rest may change: ``name`` and ``description`` are labels, ``plugins`` is a record.
+KEPT_ON_RESUME = ("maps", "comm", "rewards", "fallback", "eval")
+
+
+def _dotted(node, prefix: str) -> dict:
+    """``{"section.key.sub": value}`` for every leaf of a plain nested dict (an empty dict has none)."""
+    if not isinstance(node, dict):
+        return {prefix: node}
+    leaves = {}
+    for key, value in node.items():
+        leaves.update(_dotted(value, f"{prefix}.{key}"))
+    return leaves
+
+
+_ABSENT = object()
+
+
+def _shown(leaves: dict, key: str) -> str:
+    return repr(leaves[key]) if key in leaves else "(absent)"
+
+
+def experiment_changes(saved_path: Path, experiment) -> list[str]:
+    """``"section.key: before -> now"`` for each setting of :data:`KEPT_ON_RESUME` that differs.
+
+    Both sides are read as a build reads them: the saved ``config.yaml`` through
+    :func:`piloc.config.load_config`, both through :func:`piloc.config.resolve_plugins`,
+    so a key newer than the run's file (a new map option, a new plugin parameter)
+    counts at the default it ran at, and a plugin's filled-in defaults are no change.
+    """
+    from piloc.config import load_config, resolve_plugins
+
+    before, now = (OmegaConf.to_container(resolve_plugins(config), resolve=True)
+                   for config in (load_config(str(saved_path)), experiment))
+    changed = []
+    for section in KEPT_ON_RESUME:
+        old, new = _dotted(before.get(section, {}), section), _dotted(now.get(section, {}), section)
+        changed += [f"{key}: {_shown(old, key)} -> {_shown(new, key)}" for key in sorted(set(old) | set(new))
+                    if old.get(key, _ABSENT) != new.get(key, _ABSENT)]
+    return changed
+
+
+def check_experiment_resumable(run_dir: Path, experiment) -> None:
+    """Raise ValueError when ``experiment`` differs from ``run_dir``'s ``config.yaml`` in a kept section.
+
+    A run folder from before experiments were recorded (its ``config.yaml`` holds
+    only train and world) has nothing to compare and passes.
+    """
+    saved = Path(run_dir) / CONFIG_NAME
+    if "comm" not in OmegaConf.load(saved):
+        return
+    changed = experiment_changes(saved, experiment)
+    if changed:
+        raise ValueError(
+            f"cannot resume {run_dir}: the experiment differs from its config.yaml in {'; '.join(changed)}. "
+            f"A resumed run keeps its {', '.join(KEPT_ON_RESUME)} sections; "
+            f"only train.{{{', '.join(sorted(RESUMABLE_CHANGES))}}} may change on resume."
+        )
+
+
 METRIC_FIELDS = (
     "update", "env_steps", "agent_steps", "wall_time", "agent_steps_per_s",
     "episodes", "episode_return", "episode_length", "success_rate", "targets_found",
@@ -483,6 +544,8 @@ def train(train_cfg: TrainConfig, world_cfg: WorldConfig, run_dir, resume: bool 
             raise FileNotFoundError(f"cannot resume: {checkpoint_path} does not exist"
                                     f"{recovery_advice(checkpoint_path, ('checkpoint',))}")
         _check_resumable(run_dir, cfg, world)
+        if experiment is not None:
+            check_experiment_resumable(run_dir, experiment)
     elif checkpoint_path.exists() or previous_path.exists():
         held = CHECKPOINT_NAME if checkpoint_path.exists() else PREVIOUS_CHECKPOINT_NAME
         raise FileExistsError(f"{run_dir} already holds a run ({held}); resume it or pick another run_dir")
