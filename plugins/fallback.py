@@ -1,4 +1,4 @@
-"""Built-in fallback planners: ``none`` and ``hybrid`` (SPEC "Hybrid decision mechanism").
+"""Built-in fallback planners: ``none``, ``hybrid`` (SPEC "Hybrid decision mechanism") and ``late-frontier``.
 
 The hybrid planner is a plugin like any other: it builds on the engine's
 batched search (:mod:`piloc.sim.search`) and reads the simulator's state
@@ -14,7 +14,8 @@ import torch
 
 from piloc.contract.api import FallbackPlanner, Registration
 from piloc.contract.hookspecs import hookimpl
-from piloc.sim.search import ACTION, OUT, TASK_HYBRID, GridSearch
+from piloc.sim import kernels as K
+from piloc.sim.search import ACTION, GOAL, KIND, KIND_FRONTIER, OUT, TASK_HYBRID, GridSearch
 
 
 @dataclass
@@ -113,10 +114,100 @@ class HybridPlanner(FallbackPlanner):
         return self.search.goals()
 
 
+@dataclass
+class LateFrontierParams:
+    #: Step of the episode from which an agent with a reachable frontier walks to it.
+    after: int = 75
+
+
+def _build_late_frontier(params: LateFrontierParams, context):
+    return LateFrontierPlanner(context.sim, after=params.after)
+
+
+class LateFrontierPlanner(FallbackPlanner):
+    """From step ``after`` of an episode on, every agent that still has a frontier goes to it as Frontier would.
+
+    The learned policy's failures and the Frontier baseline's lie on
+    different scenarios: the policy's mostly end with a room nobody in the
+    team ever saw, Frontier's with a target moving about in a part of the
+    map seen long ago. This planner leaves the policy in charge for the
+    first ``after`` steps and, after them, wherever its agent's own map has
+    no reachable frontier left (there the policy's search of the seen map
+    beats Frontier's walk to the stalest cell); an agent with a reachable
+    frontier follows the Frontier baseline's move
+    (:class:`piloc.eval.frontier.FrontierPolicy`: nearest frontier on its own
+    map, goals claimed between agents that can talk).
+
+    Args:
+        sim: the simulator whose state is read (never written).
+        after: the step ``t`` (0 at the reset) from which agents may be taken
+            over, a non-negative integer; one at or past the episode's
+            ``max_steps`` (a short curriculum stage, say) never takes over.
+
+    Cost per :meth:`override`: nothing before step ``after`` in every
+    environment; from then on one Frontier search launch.
+    """
+
+    def __init__(self, sim, after: int = 75):
+        from piloc.eval.frontier import FrontierPolicy  # it shares the search module's Taichi types
+
+        if isinstance(after, bool) or not isinstance(after, (int, np.integer)) or after < 0:
+            raise ValueError(f"late-frontier planner after={after!r} must be a non-negative integer step "
+                             f"(0 takes over from the first step; world.max_steps={sim.config.max_steps} or more, "
+                             "never)")
+        self.sim, self.after = sim, int(after)
+        self.frontier = FrontierPolicy(sim)
+        self._active = torch.zeros(sim.batch_size, sim.config.n_agents, dtype=torch.bool, device=sim.device)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Forget the Frontier goals of the environments whose episode restarted (uint8 [B])."""
+        self.frontier.reset(mask)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {**self.frontier.state_dict(), "active": self._active.clone()}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.frontier.load_state_dict(state)
+        if "active" not in state or tuple(state["active"].shape) != tuple(self._active.shape):
+            raise ValueError(f"planner state 'active' is missing or does not fit this planner "
+                             f"({tuple(self._active.shape)}); was the world config changed?")
+        self._active.copy_(state["active"])
+
+    def override(self, actions: torch.Tensor) -> torch.Tensor:
+        """The actions to execute now.
+
+        Args:
+            actions: int32 [B, U], the policy's choice.
+        Returns:
+            int32 [B, U]: the Frontier move of agents in a late environment
+            whose goal is a frontier, ``actions`` elsewhere (a new tensor).
+        """
+        actions = torch.as_tensor(actions, device=self._active.device).to(torch.int32)
+        late = self.sim.env_info[:, K.ENV_T] >= self.after
+        if not bool(late.any()):
+            self._active.zero_()
+            return actions.clone()
+        moves = self.frontier.act()
+        plans = self.frontier.search.plans
+        exploring = late[:, None] & (plans[..., GOAL] >= 0) & (plans[..., KIND] == KIND_FRONTIER)
+        self._active.copy_(exploring)
+        return torch.where(exploring, moves, actions)
+
+    def active(self) -> torch.Tensor:
+        """bool [B, U]: which agents followed a frontier at the last :meth:`override`."""
+        return self._active.clone()
+
+    def goals(self) -> torch.Tensor:
+        """int32 [B, U, 2]: the frontier goal (row, col) of each agent taken over, -1 for the others."""
+        return torch.where(self._active[..., None], self.frontier.goals(), -1)
+
+
 @hookimpl
 def piloc_fallback_planners():
     return [
         Registration("none", lambda p, c: None, NoParams, "always follow the policy"),
         Registration("hybrid", _build_hybrid, HybridParams,
                      "when stuck, plan on the agent's own map to the nearest frontier (or stalest cell)"),
+        Registration("late-frontier", _build_late_frontier, LateFrontierParams,
+                     "from step `after` on, agents with a reachable frontier walk to it as Frontier would"),
     ]

@@ -14,6 +14,9 @@ chosen here, before the test split is looked at:
 
     python scripts/train_split_sr.py piloc/policies/piloc.pt --scenarios 2048 --seed 3000 --temperature 0.6
 
+``--override fallback=late-frontier`` (repeatable) plays them in another
+setting of the ``piloc`` experiment, here with a fallback planner.
+
 docs/how-to/train.md ("Long maps more often", "A sharper sample") reports what it measured.
 """
 
@@ -75,8 +78,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=3000)
     parser.add_argument("--temperature", type=float, default=1.0, help="divide the files' logits by this (> 0)")
     parser.add_argument("--hint-offset", type=float, default=0.0, help="add this to each file's learned hint weight")
+    parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override of the piloc experiment the files play in, e.g. "
+                             "fallback=late-frontier (repeatable)")
     args = parser.parse_args()
-    rows = play(args.files, args.scenarios, args.seed, temperature=args.temperature, hint_offset=args.hint_offset)
+    rows = play(args.files, args.scenarios, args.seed, overrides=args.override, temperature=args.temperature,
+                hint_offset=args.hint_offset)
     for path, successes, scenarios, steps in rows:
         print(f"{path}: SR {successes / scenarios:.2%} ({successes} of {scenarios}), AS {steps:.2f}", flush=True)
 

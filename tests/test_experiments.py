@@ -77,6 +77,22 @@ def test_the_comparison_lists_the_shipped_methods_by_default(tmp_path):
     assert methods["PILOC"].fallbacks == ("none", "hybrid")
 
 
+def test_comparison_plays_the_learned_methods_with_the_fallbacks_named(tmp_path):
+    from piloc.studies.common import POLICY_DIR
+
+    out = tmp_path / "comparison"
+    assert piloc("comparison", *TINY, "--no-shipped", "--backend", "serial", "--checkpoint",
+                 f"PILOC={POLICY_DIR / 'piloc.pt'}", "--fallback", "late-frontier", "--out", str(out),
+                 "--paired-against", "PILOC + late-frontier", "fallback=late-frontier", "fallback.params.after=4") == 0
+    rows = {row["labels"]["method"]: row for row in json.loads((out / "results.json").read_text())["rows"]}
+    assert "PILOC + late-frontier" in rows and "Frontier" in rows
+    # From step 4 of 12 on the planner drove the agents that still had a frontier.
+    assert rows["PILOC + late-frontier"]["fallback_share"] > 0
+    assert "PILOC" not in rows and "PILOC + hybrid" not in rows, "only the fallbacks named"
+    with pytest.raises(Exception, match=r"fallback=late-fronteir.*did you mean 'late-frontier'"):
+        piloc("comparison", *TINY, "--no-shipped", "--fallback", "late-fronteir", "--out", str(tmp_path / "x"))
+
+
 def test_comparison_rejects_a_missing_checkpoint(tmp_path):
     with pytest.raises(FileNotFoundError, match="PILOC"):
         piloc("comparison", *TINY, "--checkpoint", f"PILOC={tmp_path / 'nope.pt'}")

@@ -5,7 +5,7 @@ from collections import deque
 import numpy as np
 import pytest
 import torch
-from piloc_plugins.fallback import HybridPlanner
+from piloc_plugins.fallback import HybridPlanner, LateFrontierPlanner
 
 from piloc.config import load_config
 from piloc.env.build import make_env
@@ -286,6 +286,47 @@ def test_reset_forgets_the_plans_of_restarted_environments(room_env):
     planner.reset(torch.tensor([0, 1, 0, 1], dtype=torch.uint8))
     assert planner.active().tolist() == [[True, True], [False, False], [True, True], [False, False]]
     assert (planner.goals()[[1, 3]] == -1).all()
+
+
+def test_late_frontier_leaves_the_policy_in_charge_before_its_step():
+    env = make_env(load_config("piloc"), 4, world=SMALL, maps=rooms()[None], autoreset=False)
+    env.reset(seed=5)
+    planner = LateFrontierPlanner(env.sim, after=3)
+    policy = torch.full((4, 2), 2, dtype=torch.int32)
+    for t in range(3):
+        assert env.sim.step_count.tolist() == [t] * 4
+        assert torch.equal(planner.override(policy), policy) and not bool(planner.active().any())
+        assert bool((planner.goals() == -1).all())
+        env.step(policy.long())
+    # From step 3 on, an agent with a frontier on its own map takes exactly the Frontier baseline's move.
+    frontier = FrontierPolicy(env.sim)
+    expected = frontier.act()
+    chosen = planner.override(policy)
+    assert bool(planner.active().all())
+    assert torch.equal(chosen, expected)
+    assert torch.equal(planner.goals(), frontier.goals())
+
+
+def test_late_frontier_hands_a_map_without_a_frontier_back_to_the_policy(room_env):
+    room_env.reset(seed=3)
+    for _ in range(4):
+        room_env.step(torch.zeros((4, 2), dtype=torch.int64))
+    fully_known(room_env)  # nothing left to explore: Frontier would walk to the stalest cell
+    room_env.sim.known[1, 0, 3, 3] = 0  # but environment 1's first agent still has a frontier
+    planner = LateFrontierPlanner(room_env.sim, after=0)
+    policy = torch.full((4, 2), 1, dtype=torch.int32)
+    chosen = planner.override(policy)
+    assert planner.active().tolist() == [[False, False], [True, False], [False, False], [False, False]]
+    mask = ~planner.active()
+    assert torch.equal(chosen[mask], policy[mask])
+    assert planner.goals()[1, 0].tolist() != [-1, -1] and bool((planner.goals()[mask] == -1).all())
+
+
+def test_late_frontier_rejects_a_step_outside_the_episode(room_env):
+    with pytest.raises(ValueError, match=r"after=-1 must be a non-negative integer step"):
+        LateFrontierPlanner(room_env.sim, after=-1)
+    with pytest.raises(ValueError, match=r"after=1.5"):
+        LateFrontierPlanner(room_env.sim, after=1.5)
 
 
 def test_frontier_finds_every_target_on_a_small_map_of_rooms():

@@ -376,21 +376,28 @@ def test_env_state_round_trips_and_a_checkpoint_missing_a_tensor_is_refused():
         mappo.load_env_state_dict(other, saved)
 
 
-def test_a_planners_state_round_trips_with_the_env():
-    config = load_config("piloc", ["fallback=hybrid"])
+@pytest.mark.parametrize("planner, overrides, keys", [
+    ("hybrid", [], {"plans", "workspace"}),
+    ("late-frontier", ["fallback.params.after=6"], {"plans", "workspace", "active"}),
+])
+def test_a_planners_state_round_trips_with_the_env(planner, overrides, keys):
+    config = load_config("piloc", [f"fallback={planner}", *overrides])
     env = make_env(config, 2, world=WORLD, maps=MAPS)
     env.reset(seed=3)
     for t in range(12):
         env.step(torch.full((2, WORLD.n_agents), t % 2 * 2, dtype=torch.int32))  # pace: the planner takes over
     saved = env.state_dict()
-    assert set(saved["planner"]) == {"plans", "workspace"}
+    assert set(saved["planner"]) == keys
     other = make_env(config, 2, world=WORLD, maps=MAPS)
     other.reset(seed=9)
     other.load_state_dict(saved)
     actions = torch.zeros((2, WORLD.n_agents), dtype=torch.int32)
+    driven = 0
     for _ in range(8):
         first, second = env.step(actions), other.step(actions)
         assert torch.equal(first[1], second[1]) and torch.equal(first[4]["fallback"], second[4]["fallback"])
+        driven += int(second[4]["fallback"].sum())
+    assert driven > 0, "the planner drove agents after the state was loaded"
 
 
 def test_simulator_state_cannot_be_rebound():

@@ -17,7 +17,8 @@ under one name are training seeds of one method) or in a small YAML file
         checkpoint: runs/ippo/policy.pt
 
 Every learned method runs twice, with the fallback planner off ("none")
-and on ("hybrid", the paper's test-time setting), with sampled actions
+and on ("hybrid", the paper's test-time setting; ``--fallback NAME``,
+repeatable, names other planners instead), with sampled actions
 (``--greedy`` adds the argmax policy); the baselines run without a
 fallback. A method with several training seeds is one row over all their
 episodes, with the spread across training seeds beside it and each seed
@@ -77,19 +78,35 @@ def baselines() -> list[Method]:
     return [Method("Frontier", "frontier"), Method("random", "random"), Method(OMNISCIENT, "omniscient")]
 
 
-def learned(name: str, checkpoints, experiment: str | None = None, greedy: bool = False) -> Method:
+#: The fallback planners every learned method plays with unless ``--fallback`` names others.
+FALLBACKS = ("none", "hybrid")
+
+
+def check_fallbacks(names) -> tuple[str, ...]:
+    """``names`` as a tuple, each checked to be a fallback planner ``fallback=NAME`` can choose (ConfigError if not)."""
+    from piloc.config import load_config
+
+    names = tuple(dict.fromkeys(names))  # in the given order, each once
+    for name in names:
+        load_config("piloc", [f"fallback={name}"])  # names the installed planners when it is none of them
+    return names
+
+
+def learned(name: str, checkpoints, experiment: str | None = None, greedy: bool = False,
+            fallbacks: tuple[str, ...] = FALLBACKS) -> Method:
     files = [checkpoints] if isinstance(checkpoints, str) else list(checkpoints)
-    return Method(name, "checkpoint", [check_file(path, name) for path in files], experiment, ("none", "hybrid"),
+    return Method(name, "checkpoint", [check_file(path, name) for path in files], experiment, tuple(fallbacks),
                   MODES if greedy else ("sampled",))
 
 
-def shipped_methods(folder: Path | None = None, greedy: bool = False) -> list[Method]:
+def shipped_methods(folder: Path | None = None, greedy: bool = False,
+                    fallbacks: tuple[str, ...] = FALLBACKS) -> list[Method]:
     """The learned methods whose files exist in ``folder`` (default: the shipped policies), in table order."""
-    return [learned(name, files, greedy=greedy) for name, stems in shipped.COMPARISON.items()
+    return [learned(name, files, greedy=greedy, fallbacks=fallbacks) for name, stems in shipped.COMPARISON.items()
             if (files := shipped.existing(stems, folder))]
 
 
-def read_methods(path: str, greedy: bool = False) -> list[Method]:
+def read_methods(path: str, greedy: bool = False, fallbacks: tuple[str, ...] = FALLBACKS) -> list[Method]:
     """Learned methods from a YAML file (module doc)."""
     from omegaconf import OmegaConf
 
@@ -106,7 +123,7 @@ def read_methods(path: str, greedy: bool = False) -> list[Method]:
         checkpoint = Path(entry["checkpoint"])
         if not checkpoint.is_absolute():
             checkpoint = Path(path).parent / checkpoint
-        methods.append(learned(str(entry["name"]), str(checkpoint), entry.get("experiment"), greedy))
+        methods.append(learned(str(entry["name"]), str(checkpoint), entry.get("experiment"), greedy, fallbacks))
     return methods
 
 
@@ -309,14 +326,15 @@ def run(args: argparse.Namespace) -> int:
         if not sep or not name or not path:
             raise ValueError(f"--checkpoint {value!r} must look like NAME=PATH")
         given.setdefault(name, []).append(path)
-    methods = [learned(name, paths, greedy=args.greedy) for name, paths in given.items()]
+    fallbacks = check_fallbacks(args.fallback) if args.fallback else FALLBACKS
+    methods = [learned(name, paths, greedy=args.greedy, fallbacks=fallbacks) for name, paths in given.items()]
     if args.methods:
-        methods += read_methods(args.methods, args.greedy)
+        methods += read_methods(args.methods, args.greedy, fallbacks)
     notes = []
     if not args.no_shipped:
         folder = Path(args.checkpoint_dir) if args.checkpoint_dir else None
         names = {method.name for method in methods}
-        methods = [m for m in shipped_methods(folder, args.greedy) if m.name not in names] + methods
+        methods = [m for m in shipped_methods(folder, args.greedy, fallbacks) if m.name not in names] + methods
     if not methods:
         notes.append("no learned method (none shipped, none given with --checkpoint NAME=PATH or --methods "
                      "FILE): comparing the baselines only")
@@ -342,6 +360,9 @@ def add_command(subparsers) -> None:
     parser.add_argument("--no-shipped", action="store_true", help="leave out the shipped policies")
     parser.add_argument("--greedy", action="store_true",
                         help="also evaluate every learned method with greedy (argmax) actions")
+    parser.add_argument("--fallback", action="append", metavar="NAME",
+                        help="a fallback planner every learned method plays with, one row each (repeatable; "
+                             "default: none and hybrid), e.g. --fallback none --fallback late-frontier")
     parser.add_argument("--paired-against", metavar="ROW", default="Frontier",
                         help="the row every other row is compared with scenario by scenario (default: Frontier)")
     parser.set_defaults(handler=run)
