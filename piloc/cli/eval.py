@@ -28,7 +28,7 @@ def _policy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", choices=sorted(POLICIES), default="frontier",
                         help="what acts (default: frontier)")
     parser.add_argument("--checkpoint", metavar="PATH", help="trained policy file for --policy checkpoint")
-    parser.add_argument("--fallback", help="fallback planner: none, hybrid or an installed one, as fallback=NAME "
+    parser.add_argument("--fallback", help="fallback planner: none, hybrid, late-frontier or an installed one, as fallback=NAME "
                                              "(default: the experiment's, normally none)")
     parser.add_argument("--seed", type=int, help="scenario draw seed (default: eval.seed, 0)")
     parser.add_argument("--max-steps", type=int, help="episode step limit (default: eval.max_steps, 250)")

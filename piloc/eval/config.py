@@ -58,7 +58,7 @@ class EvalConfig:
     max_steps: int = field(default=250, metadata=allowed(1))
     #: Map split the scenarios come from (replaces maps.eval_split; "test" or "train").
     split: str = field(default="test", metadata=allowed(choices=("test", "train")))
-    #: Fallback planner during evaluation: "none", "hybrid" or any installed planner,
+    #: Fallback planner during evaluation: "none", "hybrid", "late-frontier" or any installed planner,
     #: chosen exactly as the override ``fallback=NAME`` would (its configs/fallback file,
     #: or the experiment's fallback.params when it is the experiment's planner); null
     #: (the default) keeps the experiment's own fallback.
@@ -84,7 +84,7 @@ class EvalConfig:
         """Raise :class:`~piloc.validation.ConfigError` naming the first field outside its allowed range."""
         check_fields(self, "eval")
         if self.fallback is not None and (not isinstance(self.fallback, str) or not self.fallback):
-            raise ConfigError(f"eval.fallback={self.fallback!r} must name a planner ('none', 'hybrid'), "
+            raise ConfigError(f"eval.fallback={self.fallback!r} must name a planner ('none', 'hybrid', 'late-frontier'), "
                               "or be null for the experiment's own")
         return self
 
