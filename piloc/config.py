@@ -210,10 +210,15 @@ def _merge(base: DictConfig, update, where: str) -> DictConfig:
         raise ConfigError(f"{where}: key {error.full_key!r}: {error.msg.splitlines()[0]}") from error
 
 
+def _sections(group: str) -> tuple[str, ...]:
+    """The nested section a group's file fills, e.g. ``("train", "network")`` for ``model``."""
+    return GROUP_SECTIONS.get(group, (group,))
+
+
 def _group_content(group: str, choice: str) -> DictConfig:
     """``group/choice.yaml`` nested under the section(s) it fills, e.g. ``{"train": {"network": ...}}``."""
     content = _group_file(group, choice)
-    for section in reversed(GROUP_SECTIONS.get(group, (group,))):
+    for section in reversed(_sections(group)):
         content = {section: content}
     return OmegaConf.create(content)
 
@@ -230,7 +235,7 @@ def _choose_over(config: DictConfig, group: str, choice: str) -> DictConfig:
     if group in PRESET_GROUPS:
         return _merge(config, _group_content(group, choice), where)
     fresh = _merge(schema(), _group_content(group, choice), where)
-    section = ".".join(GROUP_SECTIONS.get(group, (group,)))
+    section = ".".join(_sections(group))
     OmegaConf.update(config, section, OmegaConf.select(fresh, section), merge=False)
     return config
 
@@ -274,8 +279,7 @@ def load_config(name_or_path: str = "piloc", overrides: list[str] | tuple[str, .
     # spells out itself (a run's config.yaml has no defaults list) must come after
     # it, or the file would silently undo it.
     late = {group: choice for group, choice in choices.items()
-            if group not in listed and OmegaConf.select(experiment, ".".join(GROUP_SECTIONS.get(group, (group,))))
-            is not None}
+            if group not in listed and OmegaConf.select(experiment, ".".join(_sections(group))) is not None}
     config = schema()
     for group, choice in choices.items():
         if group not in late:

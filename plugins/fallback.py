@@ -164,14 +164,12 @@ class LateFrontierPlanner(FallbackPlanner):
         self.frontier.reset(mask)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        return {**self.frontier.state_dict(), "active": self._active.clone()}
+        """The Frontier planner's goals and search scratch, for exact resume (who is taken over is
+        decided anew at every :meth:`override`)."""
+        return self.frontier.state_dict()
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.frontier.load_state_dict(state)
-        if "active" not in state or tuple(state["active"].shape) != tuple(self._active.shape):
-            raise ValueError(f"planner state 'active' is missing or does not fit this planner "
-                             f"({tuple(self._active.shape)}); was the world config changed?")
-        self._active.copy_(state["active"])
 
     def override(self, actions: torch.Tensor) -> torch.Tensor:
         """The actions to execute now.

@@ -376,18 +376,15 @@ def test_env_state_round_trips_and_a_checkpoint_missing_a_tensor_is_refused():
         mappo.load_env_state_dict(other, saved)
 
 
-@pytest.mark.parametrize("planner, overrides, keys", [
-    ("hybrid", [], {"plans", "workspace"}),
-    ("late-frontier", ["fallback.params.after=6"], {"plans", "workspace", "active"}),
-])
-def test_a_planners_state_round_trips_with_the_env(planner, overrides, keys):
+@pytest.mark.parametrize("planner, overrides", [("hybrid", []), ("late-frontier", ["fallback.params.after=6"])])
+def test_a_planners_state_round_trips_with_the_env(planner, overrides):
     config = load_config("piloc", [f"fallback={planner}", *overrides])
     env = make_env(config, 2, world=WORLD, maps=MAPS)
     env.reset(seed=3)
     for t in range(12):
         env.step(torch.full((2, WORLD.n_agents), t % 2 * 2, dtype=torch.int32))  # pace: the planner takes over
     saved = env.state_dict()
-    assert set(saved["planner"]) == keys
+    assert set(saved["planner"]) == {"plans", "workspace"}
     other = make_env(config, 2, world=WORLD, maps=MAPS)
     other.reset(seed=9)
     other.load_state_dict(saved)
