@@ -94,7 +94,8 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
         backend: Taichi backend, "cpu", "cuda" or "vulkan" (default: the world's ``backend``).
         goal_hint: plan the Frontier goal hint (``observation["goal_hint"]``,
             :mod:`piloc.env.goal_hint`); default (None): when the config's model
-            reads it (``plan_hint_source=frontier-goal``). The evaluator asks for
+            reads it (``plan_hint_source=frontier-goal``) or its trainer imitates
+            it (``train.imitation_weight`` above 0). The evaluator asks for
             it when the policy it plays reads it, whatever the experiment's model.
     """
     plugin_manager.require_healthy()
@@ -144,7 +145,9 @@ def _goal_hint(config, sim, wanted: bool | None):
     if wanted is False:
         return None
     source = OmegaConf.select(config, "train.network.egocentric.plan_hint_source", default="own-map")
-    if wanted is None and source != "frontier-goal":
+    # MAPPO's imitation term (piloc.train.imitation) learns from the hint's moves.
+    imitating = bool(OmegaConf.select(config, "train.imitation_weight", default=0.0))
+    if wanted is None and source != "frontier-goal" and not imitating:
         return None
     from piloc.env.goal_hint import GoalHint
 

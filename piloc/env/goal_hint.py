@@ -24,6 +24,7 @@ from __future__ import annotations
 import torch
 
 from piloc.eval.frontier import FrontierPolicy
+from piloc.sim.search import GOAL, KIND, KIND_FRONTIER
 
 N_MOVES = 4
 
@@ -58,6 +59,17 @@ class GoalHint:
         self.hint.zero_()
         self.hint.scatter_(2, moves.unsqueeze(-1), has_goal.unsqueeze(-1))
         return self.hint
+
+    def frontier_goals(self) -> torch.Tensor:
+        """bool [B, U]: the agents whose current hint walks to a frontier (not to a stale cell).
+
+        Read off the planner's plans, which :meth:`restart` and
+        :meth:`load_state_dict` keep in step with the hints. These are the
+        agents the ``late-frontier`` fallback would take over late in an
+        episode; :mod:`piloc.train.imitation` imitates the hint on them.
+        """
+        plans = self.planner.search.plans
+        return (plans[..., GOAL] >= 0) & (plans[..., KIND] == KIND_FRONTIER)
 
     def restart(self, restarted: torch.Tensor) -> torch.Tensor:
         """Plan the first step of the restarted environments' new episodes, leaving the others as they were.

@@ -333,6 +333,17 @@ class TrainConfig:
     #: Failed scenarios kept waiting; the oldest goes when a new one arrives at a full store.
     failure_replay_capacity: int = field(default=256, metadata=allowed(1))
 
+    # ------------------------------------------------------------ imitation of late Frontier (piloc.train.imitation)
+    #: Weight of an imitation term in MAPPO's loss: on the rollout's samples from step
+    #: ``imitation_after`` of an episode on where the Frontier planner run beside the
+    #: policy (piloc.env.goal_hint) walks to a frontier, the cross-entropy of the policy
+    #: against that planner's move: the move the late-frontier fallback would make. The
+    #: policy then plays alone at evaluation. 0 turns it off; above 0 the training env
+    #: plans the goal hint (piloc.env.build.make_env).
+    imitation_weight: float = field(default=0.0, metadata=allowed(0.0))
+    #: First episode step whose samples are imitated (late-frontier's ``after``).
+    imitation_after: int = field(default=75, metadata=allowed(0))
+
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
@@ -397,6 +408,9 @@ class TrainConfig:
         if self.algo != "mappo" and self.failure_replay:
             raise ConfigError(f"train.failure_replay={self.failure_replay} is for algo=mappo; algo={self.algo} "
                               "draws its episodes uniformly (set train.failure_replay=0)")
+        if self.algo != "mappo" and self.imitation_weight:
+            raise ConfigError(f"train.imitation_weight={self.imitation_weight} is for algo=mappo; algo={self.algo} "
+                              "has no imitation term (set train.imitation_weight=0)")
         if self.algo != "mappo" and self.precision == "bfloat16":
             raise ConfigError(f"train.precision=bfloat16 is for algo=mappo; algo={self.algo} trains in float32 "
                               "(use precision auto or float32)")

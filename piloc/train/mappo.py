@@ -66,6 +66,7 @@ from piloc.train.config import TrainConfig
 from piloc.train.device import exact_float32, moved, on_cpu, torch_device
 from piloc.train.egocentric import critic_scalars
 from piloc.train.failure_replay import FailureReplay
+from piloc.train.imitation import imitation_loss, teacher_labels
 from piloc.train.loop import (
     last_good_checkpoint,
     progress_bar,
@@ -371,6 +372,8 @@ METRIC_FIELDS = (
     "seconds_simulator", "seconds_rollout_forward", "seconds_update", "seconds_validation",
     # train.failure_replay's counts since the run started (blank with replay off).
     "replay_kept", "replay_started", "replay_solved", "replay_waiting",
+    # train.imitation_weight's term (piloc.train.imitation; blank with it off).
+    "imitation_loss", "imitation_share", "imitation_agreement",
 )
 
 
@@ -680,6 +683,9 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     # update moves each minibatch's share. Values, rewards and dones live with the network.
     actions = torch.zeros((T, B, U), dtype=torch.int64)
     logprobs = torch.zeros((T, B, U))
+    imitating = cfg.imitation_weight > 0
+    # The late-frontier moves to imitate (piloc.train.imitation), -1 where none.
+    labels = torch.zeros((T, B, U), dtype=torch.int64) if imitating else None
     values, rewards = (torch.zeros((T, B, U), device=device) for _ in range(2))
     dones = torch.zeros((T, B), device=device)
 
@@ -708,6 +714,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 inputs = live_inputs()
                 for key, value in inputs.items():
                     storage[key][t].copy_(value)
+                if imitating:
+                    labels[t] = teacher_labels(env, cfg.imitation_after)
                 with torch.no_grad(), autocast():
                     step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
                 actions[t], logprobs[t] = step_actions, step_logprob
@@ -779,8 +787,11 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             flat_advantages = advantages.reshape(n_samples, U)
             flat_targets = value_norm.normalize(returns).reshape(n_samples, U)
             flat_old_values = value_norm.normalize(values).reshape(n_samples, U)
+            flat_labels = labels.reshape(n_samples, U).to(device) if imitating else None
             stats = {"policy_loss": [], "value_loss": [], "entropy": [], "approx_kl": [], "clip_fraction": [],
                      "grad_norm_actor": [], "grad_norm_critic": []}
+            if imitating:
+                stats.update(imitation_loss=[], imitation_share=[], imitation_agreement=[])
             for epoch in range(cfg.epochs):
                 order = torch.randperm(n_samples, generator=sampler)
                 for batch in order.tensor_split(cfg.minibatches):
@@ -798,6 +809,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     v_loss = value_loss(new_values.float(), flat_old_values[batch],
                                         flat_targets[batch], cfg.value_clip)
                     loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
+                    if imitating:
+                        imitation, imitation_stats = imitation_loss(log_probs, flat_labels[batch])
+                        loss = loss + cfg.imitation_weight * imitation
+                        for key, value in imitation_stats.items():
+                            if not math.isnan(value):  # a minibatch with no late samples says nothing
+                                stats[key].append(value)
                     _check_finite(update, f"epoch {epoch + 1}", {"policy_loss": pg_loss, "value_loss": v_loss,
                                                                   "entropy": entropy}, last_good)
                     optimizer.zero_grad(set_to_none=True)

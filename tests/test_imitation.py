@@ -1,0 +1,146 @@
+"""Imitation of late Frontier (``train.imitation_weight``, piloc.train.imitation): labels, loss, training."""
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+from small_world import MAPS, WORLD, straight_and_resumed
+from test_train import tiny_config
+
+from piloc.config import ConfigError, load_config, train_config
+from piloc.env.build import make_env
+from piloc.train.features import MASKED_LOGIT
+from piloc.train.imitation import NO_LABEL, imitation_loss, teacher_labels
+from piloc.train.mappo import train
+from piloc.train.policy import load_policy
+
+
+def teacher_env(world, batch_size, autoreset=True):
+    """The small world with the Frontier planner run beside the policy, as imitation needs."""
+    config = load_config("piloc", ["train.imitation_weight=1"])
+    return make_env(config, batch_size, world=world, maps=MAPS, autoreset=autoreset)
+
+
+def test_labels_are_the_late_frontier_fallbacks_moves_step_for_step_across_auto_resets():
+    # With after=0 both run the Frontier planner from every episode's start, so the
+    # labels must be exactly the moves the late-frontier fallback makes, and -1 for
+    # exactly the agents it hands back to the policy.
+    # Short sight and long episodes: teams see the whole map while targets still
+    # wander, and agents without a frontier left are handed back.
+    world = replace(WORLD, max_steps=100, n_targets=4, view_radius=1.5)
+    labelled_env = teacher_env(world, 4)
+    fallback_env = make_env(load_config("piloc", ["fallback=late-frontier", "fallback.params.after=0"]), 4,
+                            world=world, maps=MAPS)
+    labelled_env.reset(seed=5)
+    fallback_env.reset(seed=5)
+    policy_moves = torch.Generator().manual_seed(0)
+    seen_labels = seen_handed_back = ended = 0
+    for _ in range(3 * world.max_steps):
+        labels = teacher_labels(labelled_env, after=0)
+        assert labels.shape == (4, world.n_agents) and labels.dtype == torch.int64
+        proposed = torch.randint(0, 4, (4, world.n_agents), generator=policy_moves, dtype=torch.int32)
+        executed = torch.where(labels >= 0, labels.to(torch.int32), proposed)
+        _, _, terminated, truncated, _ = labelled_env.step(executed)
+        _, _, fallback_terminated, fallback_truncated, _ = fallback_env.step(proposed)
+        taken_over = fallback_env.planner.active()
+        assert torch.equal(taken_over, labels >= 0), "labelled exactly where the fallback takes over"
+        assert torch.equal(labelled_env.sim.positions, fallback_env.sim.positions), "the same moves were made"
+        assert torch.equal(terminated, fallback_terminated) and torch.equal(truncated, fallback_truncated)
+        seen_labels += int(taken_over.sum())
+        seen_handed_back += int((~taken_over).sum())
+        ended += int((terminated | truncated).sum())
+    assert seen_labels > 0 and seen_handed_back > 0 and ended >= 4
+
+
+def test_no_sample_before_the_step_is_labelled_and_late_ones_are():
+    env = teacher_env(WORLD, 4)
+    env.reset(seed=3)
+    early = late = 0
+    for _ in range(WORLD.max_steps - 1):
+        steps = env.sim.step_count.clone()
+        labels = teacher_labels(env, after=10)
+        assert bool((labels[steps < 10] == NO_LABEL).all()), "no label before step 10"
+        early += int((steps < 10).sum())
+        late += int((labels[steps >= 10] >= 0).sum())
+        env.step(torch.randint(0, 4, (4, WORLD.n_agents), dtype=torch.int32))
+    assert early > 0 and late > 0
+
+
+def test_labels_need_an_env_that_plans_the_goal_hint():
+    plain = make_env(load_config("piloc"), 2, world=WORLD, maps=MAPS)
+    plain.reset(seed=0)
+    with pytest.raises(ValueError, match="plans no goal hint"):
+        teacher_labels(plain, after=0)
+
+
+def test_the_loss_is_the_labelled_cross_entropy_over_all_samples():
+    logits = torch.tensor([[[2.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, MASKED_LOGIT]],
+                           [[0.0, 0.0, 3.0, 0.0], [1.0, 1.0, 1.0, 1.0]]])
+    log_probs = torch.log_softmax(logits, dim=-1)
+    # Sample (0, 1)'s label is a refused move: left out. Sample (1, 1) has none.
+    labels = torch.tensor([[0, 3], [1, NO_LABEL]])
+    loss, stats = imitation_loss(log_probs, labels)
+    expected = -(log_probs[0, 0, 0] + log_probs[1, 0, 1]) / 4
+    torch.testing.assert_close(loss, expected)
+    assert stats["imitation_share"] == 0.5
+    assert math.isclose(stats["imitation_loss"], float(-(log_probs[0, 0, 0] + log_probs[1, 0, 1]) / 2), rel_tol=1e-6)
+    assert stats["imitation_agreement"] == 0.5, "sample (0, 0)'s likeliest move is its label, (1, 0)'s is not"
+    none_loss, none_stats = imitation_loss(log_probs, torch.full((2, 2), NO_LABEL))
+    assert float(none_loss) == 0.0 and none_stats["imitation_share"] == 0.0
+    assert math.isnan(none_stats["imitation_loss"]) and math.isnan(none_stats["imitation_agreement"])
+
+
+def agreement_with_the_teacher(policy_file, seed: int) -> float:
+    """How often the policy's greedy move is the Frontier planner's, over every sample it labels (after=0)."""
+    policy = load_policy(policy_file)
+    env = teacher_env(WORLD, 8)
+    observation = env.reset(seed=seed)
+    agree = total = 0
+    for _ in range(2 * WORLD.max_steps):
+        labels = teacher_labels(env, after=0)
+        actions = policy.act(observation, deterministic=True)
+        labelled = labels >= 0
+        agree += int((actions[labelled] == labels[labelled]).sum())
+        total += int(labelled.sum())
+        observation, *_ = env.step(actions)
+    return agree / total
+
+
+def test_imitation_moves_the_trained_policy_towards_the_frontier_planners_moves(tmp_path):
+    settings = dict(total_env_steps=4 * 8 * 24, num_envs=4, rollout_length=8, curriculum=False, imitation_after=0)
+    train(tiny_config(**settings), WORLD, tmp_path / "ppo", env_factory=teacher_env)
+    train(tiny_config(**settings, imitation_weight=2.0), WORLD, tmp_path / "imitating", env_factory=teacher_env)
+    plain = agreement_with_the_teacher(tmp_path / "ppo" / "policy.pt", seed=11)
+    imitating = agreement_with_the_teacher(tmp_path / "imitating" / "policy.pt", seed=11)
+    assert imitating > plain + 0.15, (plain, imitating)
+
+
+def test_a_run_that_imitates_resumes_bit_identically(tmp_path):
+    config = tiny_config(imitation_weight=1.0, imitation_after=2, total_env_steps=4 * 8 * 5)
+    straight, resumed = straight_and_resumed(config, tmp_path, teacher_env)
+    for name, weights in straight["model"].items():
+        assert torch.equal(weights, resumed["model"][name]), name
+
+
+def test_the_imitation_term_logs_its_loss_share_and_agreement(tmp_path):
+    import csv
+
+    train(tiny_config(imitation_weight=1.0, imitation_after=0, curriculum=False), WORLD, tmp_path / "run",
+          env_factory=teacher_env)
+    with open(tmp_path / "run" / "metrics.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        assert 0.0 < float(row["imitation_share"]) <= 1.0
+        assert float(row["imitation_loss"]) > 0.0 and 0.0 <= float(row["imitation_agreement"]) <= 1.0
+
+
+def test_imitation_without_a_teacher_env_or_with_another_trainer_is_refused(tmp_path):
+    plain = lambda world, batch_size: make_env(load_config("piloc"), batch_size, world=world, maps=MAPS)  # noqa: E731
+    with pytest.raises(ValueError, match="plans no goal hint"):
+        train(tiny_config(imitation_weight=1.0), WORLD, tmp_path / "run", env_factory=plain)
+    with pytest.raises(ConfigError, match="imitation_weight=1.0 is for algo=mappo"):
+        train_config(load_config("piloc", ["algo=qmix", "train.imitation_weight=1"]))
+    with pytest.raises(ConfigError, match="imitation_after"):
+        train_config(load_config("piloc", ["train.imitation_after=-1"]))
+    assert replace(tiny_config(), imitation_weight=0.0).validate().imitation_weight == 0.0
