@@ -9,6 +9,7 @@ from small_world import MAPS, WORLD, straight_and_resumed
 from test_train import tiny_config
 
 from piloc.config import ConfigError, load_config, train_config
+from piloc.env.action_mask import action_mask, agent_cells
 from piloc.env.build import make_env
 from piloc.train.features import MASKED_LOGIT
 from piloc.train.imitation import NO_LABEL, imitation_loss, teacher_labels
@@ -32,16 +33,21 @@ def test_labels_are_the_late_frontier_fallbacks_moves_step_for_step_across_auto_
     labelled_env = teacher_env(world, 4)
     fallback_env = make_env(load_config("piloc", ["fallback=late-frontier", "fallback.params.after=0"]), 4,
                             world=world, maps=MAPS)
-    labelled_env.reset(seed=5)
+    observation = labelled_env.reset(seed=5)
     fallback_env.reset(seed=5)
     policy_moves = torch.Generator().manual_seed(0)
     seen_labels = seen_handed_back = ended = 0
     for _ in range(3 * world.max_steps):
         labels = teacher_labels(labelled_env, after=0)
         assert labels.shape == (4, world.n_agents) and labels.dtype == torch.int64
+        grid = observation["grid"]
+        allowed = action_mask(grid[:, :, 0], *agent_cells(grid[:, :, 2]))          # [B, U, 4]
+        labelled = labels >= 0
+        assert bool(allowed.gather(-1, labels.clamp(min=0).unsqueeze(-1)).squeeze(-1)[labelled].all()), \
+            "a label is never a move the agent's action mask refuses"
         proposed = torch.randint(0, 4, (4, world.n_agents), generator=policy_moves, dtype=torch.int32)
         executed = torch.where(labels >= 0, labels.to(torch.int32), proposed)
-        _, _, terminated, truncated, _ = labelled_env.step(executed)
+        observation, _, terminated, truncated, _ = labelled_env.step(executed)
         _, _, fallback_terminated, fallback_truncated, _ = fallback_env.step(proposed)
         taken_over = fallback_env.planner.active()
         assert torch.equal(taken_over, labels >= 0), "labelled exactly where the fallback takes over"
