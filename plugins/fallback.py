@@ -15,7 +15,7 @@ import torch
 from piloc.contract.api import FallbackPlanner, Registration
 from piloc.contract.hookspecs import hookimpl
 from piloc.sim import kernels as K
-from piloc.sim.search import ACTION, GOAL, KIND, KIND_FRONTIER, OUT, TASK_HYBRID, GridSearch
+from piloc.sim.search import ACTION, OUT, TASK_HYBRID, GridSearch
 
 
 @dataclass
@@ -186,8 +186,7 @@ class LateFrontierPlanner(FallbackPlanner):
             self._active.zero_()
             return actions.clone()
         moves = self.frontier.act()
-        plans = self.frontier.search.plans
-        exploring = late[:, None] & (plans[..., GOAL] >= 0) & (plans[..., KIND] == KIND_FRONTIER)
+        exploring = late[:, None] & self.frontier.frontier_goals()
         self._active.copy_(exploring)
         return torch.where(exploring, moves, actions)
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 import torch
 
 from piloc.eval.frontier import FrontierPolicy
-from piloc.sim.search import GOAL, KIND, KIND_FRONTIER
 
 N_MOVES = 4
 
@@ -68,8 +67,7 @@ class GoalHint:
         agents the ``late-frontier`` fallback would take over late in an
         episode; :mod:`piloc.train.imitation` imitates the hint on them.
         """
-        plans = self.planner.search.plans
-        return (plans[..., GOAL] >= 0) & (plans[..., KIND] == KIND_FRONTIER)
+        return self.planner.frontier_goals()
 
     def restart(self, restarted: torch.Tensor) -> torch.Tensor:
         """Plan the first step of the restarted environments' new episodes, leaving the others as they were.

@@ -9,7 +9,7 @@ the search module's Taichi types.
 
 import torch
 
-from piloc.sim.search import OUT, TASK_FRONTIER, GridSearch
+from piloc.sim.search import GOAL, KIND, KIND_FRONTIER, OUT, TASK_FRONTIER, GridSearch
 
 
 class FrontierPolicy:
@@ -75,3 +75,8 @@ class FrontierPolicy:
     def goals(self) -> torch.Tensor:
         """int32 [B, U, 2]: each agent's goal (row, col), -1 when it has none."""
         return self.search.goals()
+
+    def frontier_goals(self) -> torch.Tensor:
+        """bool [B, U]: the agents whose goal is a frontier (not the stalest cell, not none)."""
+        plans = self.search.plans
+        return (plans[..., GOAL] >= 0) & (plans[..., KIND] == KIND_FRONTIER)

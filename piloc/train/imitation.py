@@ -52,7 +52,7 @@ def teacher_labels(env, after: int) -> torch.Tensor:
                          "plans no goal hint: build it with piloc.env.build.make_env from a config whose "
                          "train.imitation_weight is above 0, or with goal_hint=True")
     late = env.sim.step_count.to(hint.hint.device) >= after                      # [B]
-    labelled = late[:, None] & hint.frontier_goals() & (hint.hint.sum(-1) > 0)  # [B, U]
+    labelled = late[:, None] & hint.frontier_goals()                             # [B, U]
     return torch.where(labelled, hint.hint.argmax(-1), NO_LABEL)
 
 
