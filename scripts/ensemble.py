@@ -81,6 +81,12 @@ class AveragedPolicy:
         self.seed = int(seed) & 0xFFFF
         # The evaluator builds the env with the Frontier goal hint when a file reads it.
         self.reads_goal_hint = any(getattr(model, "hint_source", None) == "frontier-goal" for model in self.models)
+        shown_from = {int(getattr(model, "hint_from", 0)) for model in self.models
+                      if getattr(model, "hint_source", None) == "frontier-goal"}
+        if len(shown_from) > 1:
+            raise ValueError(f"the files read the goal hint from different steps ({sorted(shown_from)}, plan_hint_from); "
+                             "one environment can show it from one step only")
+        self.goal_hint_from = shown_from.pop() if shown_from else None
         self.name = "averaged" if len(paths) > 1 else str(paths[0])
 
     def reset(self, env, mask: torch.Tensor) -> None:

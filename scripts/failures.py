@@ -23,7 +23,7 @@ os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 from piloc.config import load_config  # noqa: E402
 from piloc.env.build import load_maps, make_env  # noqa: E402
 from piloc.eval.config import draw_scenarios, eval_config  # noqa: E402
-from piloc.eval.policies import CheckpointPolicy, FrontierBaseline  # noqa: E402
+from piloc.eval.policies import CheckpointPolicy, FrontierBaseline, env_options  # noqa: E402
 from piloc.eval.runner import evaluation_config, play_batch  # noqa: E402
 from piloc.maps.difficulty import free_space_diameters  # noqa: E402
 from piloc.sim.kernels import CODE_FREE, TARGET_COL, TARGET_FOUND, TARGET_ROW  # noqa: E402
@@ -36,7 +36,7 @@ def failures_of(policy, experiment: str, overrides: list[str], seed: int) -> tup
     settings.seed = seed
     config = evaluation_config(config, settings)
     maps = load_maps(config, "eval")
-    env = make_env(config, settings.scenarios, split="eval", autoreset=False, maps=maps)
+    env = make_env(config, settings.scenarios, split="eval", autoreset=False, maps=maps, **env_options(policy))
     map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
     episodes = play_batch(env, policy, map_ids, env_seeds)
     diameters = free_space_diameters(maps.grids)  # int64 [M]

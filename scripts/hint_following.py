@@ -21,7 +21,7 @@ import torch  # noqa: E402
 from piloc.config import load_config  # noqa: E402
 from piloc.env.build import load_maps, make_env  # noqa: E402
 from piloc.eval.config import draw_scenarios, eval_config  # noqa: E402
-from piloc.eval.policies import CheckpointPolicy  # noqa: E402
+from piloc.eval.policies import CheckpointPolicy, env_options  # noqa: E402
 from piloc.eval.runner import evaluation_config  # noqa: E402
 
 #: Steps before this are the episode's early phase.
@@ -43,7 +43,7 @@ def hint_following(path: str, seed: int, scenarios: list[int], experiment: str =
     policy = CheckpointPolicy(path, seed=seed)
     model = policy.loaded.model
     env = make_env(config, len(scenarios), split="eval", autoreset=False, maps=load_maps(config, "eval"),
-                   goal_hint=True if policy.reads_goal_hint else None)
+                   **env_options(policy))
     map_ids, env_seeds = draw_scenarios(seed, settings.scenarios, env.sim.n_maps)
     if not getattr(model, "uses_hint", False):
         raise ValueError(f"{path}: its model reads no plan hint (an egocentric model with plan_hint=true does)")

@@ -61,8 +61,13 @@ def play(files: list[str], scenarios: int, seed: int, experiment: str = "piloc",
     config = load_config(experiment, list(overrides))
     policies = policies_for(files, temperature, hint_offset)
     # A file that reads the Frontier goal hint needs an env that plans it (the others ignore it).
-    hinted = any(policy.reads_goal_hint for policy in policies)
-    env = make_env(config, scenarios, split="train", autoreset=False, goal_hint=True if hinted else None)
+    hinted = [policy for policy in policies if policy.reads_goal_hint]
+    shown_from = {policy.goal_hint_from for policy in hinted}
+    if len(shown_from) > 1:
+        raise ValueError(f"the files read the goal hint from different steps ({sorted(shown_from)}, plan_hint_from); "
+                         "compare them in separate runs")
+    env = make_env(config, scenarios, split="train", autoreset=False, goal_hint=True if hinted else None,
+                   goal_hint_from=shown_from.pop() if shown_from else None)
     validator = Validator(env, scenarios, seed, int(config.world.max_steps))
     rows = []
     for path, policy in zip(files, policies):

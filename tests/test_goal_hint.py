@@ -11,9 +11,10 @@ from piloc.config import ConfigError, load_config, train_config
 from piloc.env import AGENT_OBSERVATION_KEYS, OBSERVATION_KEYS
 from piloc.env.build import make_env
 from piloc.eval.config import eval_config
-from piloc.eval.policies import CheckpointPolicy, FrontierBaseline
+from piloc.eval.policies import CheckpointPolicy, FrontierBaseline, env_options
 from piloc.eval.runner import evaluate
 from piloc.train.config import EgocentricModelConfig
+from piloc.train.imitation import NO_LABEL, teacher_labels
 from piloc.train.mappo import train
 from piloc.train.policy import load_policy
 
@@ -95,7 +96,7 @@ def test_the_goal_hint_round_trips_with_the_env_state():
     for t in range(9):
         env.step(torch.full((2, WORLD.n_agents), t % 4, dtype=torch.int32))
     saved = env.state_dict()
-    assert set(saved["goal_hint"]) == {"planner", "hint"}
+    assert set(saved["goal_hint"]) == {"planner", "hint", "moves"}
     other = goal_env(WORLD, 2)
     other.reset(seed=11)
     other.load_state_dict(saved)
@@ -194,3 +195,102 @@ def test_offpolicy_learners_replay_the_goal_hint_they_acted_on(tmp_path, algo):
     assert saved["learner"]["gradient_steps"] > 0, "the run learned from replayed hints"
     sums = stored[:rows].sum(dim=-1)
     assert bool(((sums == 0) | (sums == 1)).all()) and bool((sums == 1).any()), "one-hot hints were stored"
+
+
+# --- plan_hint_from: the hint shown only late in an episode (model=egocentric-lean-goal-late) ---
+
+SHOWN_FROM = 6
+
+
+def late_env(world, batch_size, shown_from=SHOWN_FROM, autoreset=True):
+    config = load_config("piloc", ["model=egocentric-lean-goal-late",
+                                   f"train.network.egocentric.plan_hint_from={shown_from}"])
+    return make_env(config, batch_size, world=world, maps=MAPS, autoreset=autoreset)
+
+
+def test_a_late_hint_is_zeros_before_its_step_and_the_full_hint_from_it_on_across_auto_resets():
+    late, full = late_env(WORLD, 4), goal_env(WORLD, 4)
+    assert late.goal_hint.shown_from == SHOWN_FROM and full.goal_hint.shown_from == 0
+    late_observation, full_observation = late.reset(seed=5), full.reset(seed=5)
+    hidden = shown = restarted_hidden = 0
+    for _ in range(3 * WORLD.max_steps):
+        steps = late.sim.step_count
+        assert torch.equal(steps, full.sim.step_count)
+        early = steps < SHOWN_FROM                                                   # [B]
+        # The planner plans every step, shown or not: the moves are the full hint's.
+        assert torch.equal(late.goal_hint.moves, full.goal_hint.moves)
+        assert torch.equal(full_observation["goal_hint"].argmax(-1)[full_observation["goal_hint"].sum(-1) > 0],
+                           full.goal_hint.moves[full_observation["goal_hint"].sum(-1) > 0])
+        assert bool((late_observation["goal_hint"][early] == 0).all()), "nothing shown before the step"
+        assert torch.equal(late_observation["goal_hint"][~early], full_observation["goal_hint"][~early])
+        hidden += int((early[:, None] & (full_observation["goal_hint"].sum(-1) > 0)).sum())
+        shown += int((late_observation["goal_hint"][~early].sum(-1) > 0).sum())
+        moves = full.goal_hint.moves
+        late_observation, _, terminated, truncated, _ = late.step(moves)
+        full_observation, *_ = full.step(moves)
+        done = terminated | truncated
+        restarted_hidden += int((done[:, None] & (late_observation["goal_hint"].sum(-1) == 0)
+                                 & (full_observation["goal_hint"].sum(-1) > 0)).sum())
+    assert hidden > 0 and shown > 0, "both halves of the episode were seen"
+    assert restarted_hidden > 0, "a restarted episode's first hint is hidden again"
+
+
+def test_imitation_labels_read_the_planners_moves_even_where_the_hint_is_hidden():
+    env = late_env(WORLD, 3)
+    env.reset(seed=2)
+    labelled = 0
+    for _ in range(WORLD.max_steps):
+        labels = teacher_labels(env, after=2)                                      # [B, U]
+        early = env.sim.step_count < SHOWN_FROM
+        mine = labels != NO_LABEL
+        assert torch.equal(labels[mine], env.goal_hint.moves[mine])
+        labelled += int((mine & early[:, None]).sum())
+        env.step(env.goal_hint.moves)
+    assert labelled > 0, "labels were given at steps 2-5, before the hint is shown"
+
+
+def test_a_late_hint_round_trips_and_a_state_saved_before_moves_were_kept_still_loads():
+    env = late_env(WORLD, 2)
+    env.reset(seed=4)
+    for t in range(SHOWN_FROM + 2):
+        env.step(torch.full((2, WORLD.n_agents), t % 4, dtype=torch.int32))
+    saved = env.state_dict()
+    other = late_env(WORLD, 2)
+    other.reset(seed=8)
+    other.load_state_dict(saved)
+    assert torch.equal(other.goal_hint.moves, env.goal_hint.moves)
+    assert torch.equal(other.observation["goal_hint"], env.observation["goal_hint"])
+    # Older run states have no "moves"; they showed every hint, so the moves are the hints' argmax.
+    full = goal_env(WORLD, 2)
+    full.reset(seed=4)
+    old = full.state_dict()
+    expected = full.goal_hint.moves.clone()
+    del old["goal_hint"]["moves"]
+    full.goal_hint.moves.zero_()
+    full.load_state_dict(old)
+    shown = full.observation["goal_hint"].sum(-1) > 0
+    assert torch.equal(full.goal_hint.moves[shown], expected[shown])
+
+
+def test_plan_hint_from_needs_the_frontier_goal_and_an_episode_step():
+    with pytest.raises(ConfigError, match="needs plan_hint_source=frontier-goal"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_from=75).validate()
+    with pytest.raises(ConfigError, match="plan_hint_from"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal", plan_hint_from=-1).validate()
+    with pytest.raises(ConfigError, match="an integer >= 0; got -3"):
+        make_env(load_config("piloc", GOAL), 2, world=WORLD, maps=MAPS, goal_hint_from=-3)
+
+
+def test_a_late_hint_policy_file_tells_the_evaluator_from_which_step_to_show_it(tmp_path):
+    net = replace(GOAL_NET, egocentric=replace(GOAL_NET.egocentric, plan_hint_from=SHOWN_FROM))
+    train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path, env_factory=late_env)
+    played = CheckpointPolicy(str(tmp_path / "policy.pt"), seed=0)
+    assert played.reads_goal_hint and played.goal_hint_from == SHOWN_FROM
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM}
+    assert env_options(FrontierBaseline()) == {}
+    # The experiment's own model reads no hint; the env built for the file shows it from its step.
+    config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
+    env = make_env(config, 2, world=WORLD, maps=MAPS, **env_options(played))
+    assert env.goal_hint.shown_from == SHOWN_FROM
+    result = evaluate(config, played, eval_config(config, seed=0))
+    assert len(result.episodes["success"]) == 3

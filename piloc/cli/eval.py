@@ -100,13 +100,14 @@ def record_scenario(config, policy, eval_cfg, scenario: int, scale: int = 6):
 
     from piloc.env.build import load_maps, make_env
     from piloc.eval.config import draw_scenarios
+    from piloc.eval.policies import env_options
     from piloc.eval.runner import evaluation_config
     from piloc.pictures.annotate import annotated_frame
 
     config = evaluation_config(config, eval_cfg)
     map_set = load_maps(config, "eval")
     env = make_env(config, 1, split="eval", autoreset=False, maps=map_set,
-                   threads=eval_cfg.threads)
+                   threads=eval_cfg.threads, **env_options(policy))
     map_ids, env_seeds = draw_scenarios(eval_cfg.seed, scenario + 1, env.sim.n_maps)
     map_id, env_seed = int(map_ids[-1]), int(env_seeds[-1])
     observation = env.reset(seed=[env_seed], map_ids=[map_id])

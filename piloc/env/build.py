@@ -78,7 +78,8 @@ def require_installed(config: DictConfig, kind: str, name: str, where: str) -> N
 
 def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autoreset: bool = True,
              fallback: str | None = None, maps=None, world: WorldConfig | None = None, threads: int | None = None,
-             backend: str | None = None, goal_hint: bool | None = None) -> PilocEnv:
+             backend: str | None = None, goal_hint: bool | None = None,
+             goal_hint_from: int | None = None) -> PilocEnv:
     """The one way to build a :class:`PilocEnv`: an experiment config's world, maps and plugins.
 
     Args:
@@ -97,6 +98,10 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
             reads it (``plan_hint_source=frontier-goal``) or its trainer imitates
             it (``train.imitation_weight`` above 0). The evaluator asks for
             it when the policy it plays reads it, whatever the experiment's model.
+        goal_hint_from: the first episode step whose observation shows the
+            goal hint (:class:`~piloc.env.goal_hint.GoalHint`'s ``shown_from``);
+            default (None): the config's model's ``plan_hint_from``. The
+            evaluator passes the played policy's own.
     """
     plugin_manager.require_healthy()
     world = world.validate() if world is not None else world_config(config)
@@ -137,10 +142,10 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
     observers = [observer for _, found in plugin_manager.call_each("piloc_observers", context=context)
                  for observer in (found or [])]
     return PilocEnv(sim, comm=comm, reward=reward, planner=planner, observers=observers, autoreset=autoreset,
-                    plugin_names=names_by_role, goal_hint=_goal_hint(config, sim, goal_hint))
+                    plugin_names=names_by_role, goal_hint=_goal_hint(config, sim, goal_hint, goal_hint_from))
 
 
-def _goal_hint(config, sim, wanted: bool | None):
+def _goal_hint(config, sim, wanted: bool | None, shown_from: int | None):
     """A :class:`~piloc.env.goal_hint.GoalHint` when wanted (by default: when the config's model reads it), else None."""
     if wanted is False:
         return None
@@ -151,4 +156,9 @@ def _goal_hint(config, sim, wanted: bool | None):
         return None
     from piloc.env.goal_hint import GoalHint
 
-    return GoalHint(sim)
+    if shown_from is None:
+        shown_from = OmegaConf.select(config, "train.network.egocentric.plan_hint_from", default=0)
+    try:
+        return GoalHint(sim, shown_from=shown_from)
+    except ValueError as error:
+        raise ConfigError(f"goal_hint_from / train.network.egocentric.plan_hint_from: {error}") from error

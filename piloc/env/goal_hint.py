@@ -17,6 +17,14 @@ experiment's model asks for it, and the environment keeps
 ``observation["goal_hint"]`` (float32 [B, U, 4], the one-hot move in the
 action order, all zeros for an agent with no goal) current after every
 reset, restart and step.
+
+With ``shown_from`` above 0 (the model option ``plan_hint_from``,
+``model=egocentric-lean-goal-late``) the hint stays all zeros until the
+episode reaches that step: the policy plays on its own early, and reads the
+planner's move only late in an episode, where the ``late-frontier`` fallback
+would take over. The planner still plans every step (its goals must be
+current when the hint appears), and :attr:`GoalHint.moves` holds its move
+whether shown or not, for the imitation labels (:mod:`piloc.train.imitation`).
 """
 
 from __future__ import annotations
@@ -33,14 +41,22 @@ class GoalHint:
 
     Args:
         sim: the simulator whose state the planner reads (never writes).
+        shown_from: the first episode step whose observation shows the hint
+            (0: every step); before it the hint is all zeros.
         options: :class:`~piloc.eval.frontier.FrontierPolicy`'s (claim range and
             radius, goal_done); the baseline's defaults when absent.
     """
 
-    def __init__(self, sim, **options):
+    def __init__(self, sim, shown_from: int = 0, **options):
+        if isinstance(shown_from, bool) or int(shown_from) != shown_from or shown_from < 0:
+            raise ValueError(f"the goal hint's shown_from must be an episode step, an integer >= 0; got {shown_from!r}")
+        self.sim = sim
+        self.shown_from = int(shown_from)
         self.planner = FrontierPolicy(sim, **options)
-        self.hint = torch.zeros(sim.batch_size, sim.config.n_agents, N_MOVES, dtype=torch.float32,
-                                device=sim.device)
+        B, U = sim.batch_size, sim.config.n_agents
+        self.hint = torch.zeros(B, U, N_MOVES, dtype=torch.float32, device=sim.device)
+        #: int64 [B, U]: the planner's move for every agent, shown or not (0 for an agent with no goal).
+        self.moves = torch.zeros(B, U, dtype=torch.int64, device=sim.device)
 
     def update(self, restarted: torch.Tensor | None = None) -> torch.Tensor:
         """Plan one step for every agent and write the hints in place.
@@ -53,10 +69,12 @@ class GoalHint:
         """
         if restarted is not None:
             self.planner.reset(restarted)
-        moves = self.planner.act().to(torch.int64)                           # [B, U]
-        has_goal = (self.planner.goals()[..., 0] >= 0).to(torch.float32)    # [B, U]
+        self.moves.copy_(self.planner.act().to(torch.int64))                 # [B, U]
+        shown = self.planner.goals()[..., 0] >= 0                            # [B, U]
+        if self.shown_from:
+            shown &= (self.sim.step_count.to(shown.device) >= self.shown_from)[:, None]
         self.hint.zero_()
-        self.hint.scatter_(2, moves.unsqueeze(-1), has_goal.unsqueeze(-1))
+        self.hint.scatter_(2, self.moves.unsqueeze(-1), shown.to(torch.float32).unsqueeze(-1))
         return self.hint
 
     def frontier_goals(self) -> torch.Tensor:
@@ -84,16 +102,18 @@ class GoalHint:
             the hint tensor, float32 [B, U, 4].
         """
         others = ~restarted
-        planned, hint = self.planner.search.rows_state(others), self.hint[others]
+        planned, hint, moves = self.planner.search.rows_state(others), self.hint[others], self.moves[others]
         self.update(restarted.to(torch.uint8))
         self.planner.search.load_rows_state(others, planned)
-        self.hint[others] = hint
+        self.hint[others], self.moves[others] = hint, moves
         return self.hint
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        """The planner's goals and the current hints, for exact resume."""
-        return {"planner": self.planner.state_dict(), "hint": self.hint.clone()}
+        """The planner's goals, the current hints and moves, for exact resume."""
+        return {"planner": self.planner.state_dict(), "hint": self.hint.clone(), "moves": self.moves.clone()}
 
     def load_state_dict(self, state: dict) -> None:
         self.planner.load_state_dict(state["planner"])
         self.hint.copy_(state["hint"])
+        # A state saved before moves were kept showed every hint, so its moves are the hints'.
+        self.moves.copy_(state["moves"] if "moves" in state else state["hint"].argmax(-1))

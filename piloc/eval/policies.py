@@ -135,7 +135,10 @@ class CheckpointPolicy:
         self._takes_draws = "draws" in inspect.signature(self.loaded.act).parameters
         #: The network reads observation["goal_hint"] (plan_hint_source=frontier-goal): the
         #: evaluator then builds its environment with the Frontier goal hint.
-        self.reads_goal_hint = getattr(getattr(self.loaded, "model", None), "hint_source", None) == "frontier-goal"
+        model = getattr(self.loaded, "model", None)
+        self.reads_goal_hint = getattr(model, "hint_source", None) == "frontier-goal"
+        #: The first episode step whose goal hint the network was trained to see (plan_hint_from).
+        self.goal_hint_from = int(getattr(model, "hint_from", 0))
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):
@@ -146,6 +149,18 @@ class CheckpointPolicy:
             if self.deterministic or not self._takes_draws:
                 return self.loaded.act(observation, deterministic=self.deterministic)
             return self.loaded.act(observation, deterministic=False, draws=sample_draws(env, self.seed))
+
+
+def env_options(policy) -> dict:
+    """The :func:`piloc.env.build.make_env` options an environment needs to play ``policy``.
+
+    A network that reads the Frontier goal hint (``plan_hint_source=frontier-goal``)
+    gets it whatever the experiment's model, shown from the step it was
+    trained with (``plan_hint_from``); other policies need nothing.
+    """
+    if not getattr(policy, "reads_goal_hint", False):
+        return {}
+    return {"goal_hint": True, "goal_hint_from": getattr(policy, "goal_hint_from", None)}
 
 
 def sample_draws(env, seed: int) -> torch.Tensor:

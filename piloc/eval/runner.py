@@ -198,6 +198,7 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     from piloc.config import resolve_plugins
     from piloc.env.build import load_maps, make_env
     from piloc.eval.config import eval_config
+    from piloc.eval.policies import env_options
 
     started = time.perf_counter()
     eval_cfg = (eval_cfg or eval_config(config)).validate()
@@ -210,7 +211,7 @@ def evaluate(config: DictConfig, policy, eval_cfg: EvalConfig | None = None, *, 
     names = [str(name) for name in getattr(map_set, "names", None) or []]
     # A policy that reads the Frontier goal hint gets it whatever the experiment's model.
     env = make_env(config, batch, split="eval", autoreset=False, maps=map_set, threads=eval_cfg.threads,
-                   goal_hint=True if getattr(policy, "reads_goal_hint", False) else None)
+                   **env_options(policy))
     map_ids, env_seeds = draw_scenarios(eval_cfg.seed, eval_cfg.scenarios, env.sim.n_maps)
     columns = {column: [None] * eval_cfg.scenarios for column in EPISODE_COLUMNS}
     for first in range(0, eval_cfg.scenarios, batch):

@@ -87,6 +87,11 @@ class EgocentricModelConfig:
     #: policy: a goal held until it is seen, goals claimed between agents that can
     #: talk; observation["goal_hint"], piloc.env.goal_hint).
     plan_hint_source: str = field(default="own-map", metadata=allowed(choices=("own-map", "frontier-goal")))
+    #: With plan_hint_source=frontier-goal: the first episode step whose observation
+    #: shows the goal hint (all zeros before it), so that the policy plays on its own
+    #: early and reads the planner only late, where the late-frontier fallback would
+    #: take over (model=egocentric-lean-goal-late: 75). 0 shows it every step.
+    plan_hint_from: int = field(default=0, metadata=allowed(0))
     #: Add a frontier channel to each of the actor's views: 1 on the local view's
     #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's
     #: blocks holding such a cell (piloc.train.view_kernels). The coarse view's means
@@ -98,6 +103,10 @@ class EgocentricModelConfig:
         if self.plan_hint_source != "own-map" and not self.plan_hint:
             raise ConfigError(f"train.network.egocentric.plan_hint_source={self.plan_hint_source!r} chooses where the "
                               "plan hint comes from, so it needs plan_hint=true")
+        if self.plan_hint_from and self.plan_hint_source != "frontier-goal":
+            raise ConfigError(f"train.network.egocentric.plan_hint_from={self.plan_hint_from} delays the Frontier goal "
+                              "hint, so it needs plan_hint_source=frontier-goal (model=egocentric-lean-goal-late "
+                              "sets both)")
         if self.plan_hint_bias and not self.plan_hint:
             raise ConfigError(f"train.network.egocentric.plan_hint_bias={self.plan_hint_bias} adds the plan hint to "
                               "the logits, so it needs plan_hint=true (model=egocentric-hint-bias sets both)")

@@ -181,6 +181,8 @@ class EgocentricActorCritic(nn.Module):
         local_channels, coarse_channels = views.actor_channels(window is not None, self.frontier)
         self.uses_hint = bool(ego.plan_hint)
         self.hint_source = ego.plan_hint_source if self.uses_hint else None
+        #: The first episode step whose goal hint the environment shows this actor (0: all).
+        self.hint_from = int(ego.plan_hint_from) if self.hint_source == "frontier-goal" else 0
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
         if self.uses_hint and ego.plan_hint_bias:
             self.actor = HintBiasedNet(local_channels, coarse_channels, ego)

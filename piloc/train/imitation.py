@@ -53,7 +53,7 @@ def teacher_labels(env, after: int) -> torch.Tensor:
                          "train.imitation_weight is above 0, or with goal_hint=True")
     late = env.sim.step_count.to(hint.hint.device) >= after                      # [B]
     labelled = late[:, None] & hint.frontier_goals()                             # [B, U]
-    return torch.where(labelled, hint.hint.argmax(-1), NO_LABEL)
+    return torch.where(labelled, hint.moves, NO_LABEL)
 
 
 def imitation_loss(log_probs: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
