@@ -7,6 +7,7 @@ import torch
 from small_world import MAPS, TINY_NET, WORLD, straight_and_resumed
 from test_train import tiny_config
 
+from piloc.cli.eval import record_scenario
 from piloc.config import ConfigError, load_config, train_config
 from piloc.env import AGENT_OBSERVATION_KEYS, OBSERVATION_KEYS
 from piloc.env.build import make_env
@@ -182,6 +183,9 @@ def test_a_goal_hint_model_trains_resumes_exactly_and_its_policy_file_plays_on_t
     assert train_config(config).network.egocentric.plan_hint_source == "own-map"
     result = evaluate(config, played, eval_config(config, seed=0))
     assert len(result.episodes["success"]) == 3
+    # piloc render plays it too (it builds its own one-world env).
+    frames, summary = record_scenario(config, played, eval_config(config, seed=0), scenario=1)
+    assert len(frames) == summary["steps"] + 1
 
 
 @pytest.mark.parametrize("algo", ["masac", "qmix"])
@@ -294,3 +298,6 @@ def test_a_late_hint_policy_file_tells_the_evaluator_from_which_step_to_show_it(
     assert env.goal_hint.shown_from == SHOWN_FROM
     result = evaluate(config, played, eval_config(config, seed=0))
     assert len(result.episodes["success"]) == 3
+    # piloc render plays it too (it builds its own one-world env).
+    frames, summary = record_scenario(config, played, eval_config(config, seed=0), scenario=1)
+    assert len(frames) == summary["steps"] + 1
