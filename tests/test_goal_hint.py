@@ -276,6 +276,36 @@ def test_a_late_hint_round_trips_and_a_state_saved_before_moves_were_kept_still_
     assert torch.equal(full.goal_hint.moves[shown], expected[shown])
 
 
+def test_a_late_hint_model_reads_the_own_map_hint_until_the_goal_hint_is_shown():
+    from piloc.train import plan_hint as planning
+    from piloc.train.egocentric import EgocentricActorCritic
+    from piloc.train.features import agent_cells
+
+    net = replace(GOAL_NET, egocentric=replace(GOAL_NET.egocentric, plan_hint_from=SHOWN_FROM))
+    env = late_env(WORLD, 3)
+    observation = env.reset(seed=6)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, net)
+    assert model.hint_from == SHOWN_FROM
+    early = late = 0
+    for _ in range(2 * SHOWN_FROM):
+        grid = observation["grid"]
+        flat = grid.reshape(-1, *grid.shape[2:])
+        rows, cols = agent_cells(flat[:, 2])
+        own = planning.plan_hints(flat, torch.stack([rows, cols], 1).to(torch.int32)).reshape(3, WORLD.n_agents, 4)
+        hint = model.prepare(grid, observation["pheromone"], goal_hint=observation["goal_hint"])["hint"]
+        shown = observation["goal_hint"].sum(-1) > 0                                   # [B, U]
+        assert torch.equal(hint[shown], observation["goal_hint"][shown])
+        assert torch.equal(hint[~shown], own[~shown])
+        early += int((~shown).sum())
+        late += int(shown.sum())
+        observation, *_ = env.step(env.goal_hint.moves)
+    assert early > 0 and late > 0
+    # A model that shows the goal hint from step 0 keeps reading exactly the observation's.
+    always = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, GOAL_NET)
+    hidden = torch.zeros_like(observation["goal_hint"])
+    assert torch.equal(always.prepare(observation["grid"], observation["pheromone"], goal_hint=hidden)["hint"], hidden)
+
+
 def test_plan_hint_from_needs_the_frontier_goal_and_an_episode_step():
     with pytest.raises(ConfigError, match="needs plan_hint_source=frontier-goal"):
         EgocentricModelConfig(plan_hint=True, plan_hint_from=75).validate()

@@ -1,7 +1,8 @@
 # egocentric-lean-goal with the Frontier planner's move shown only from episode
-# step 75 on (zeros before): the policy plays on its own early, where it is
-# faster than the planner, and reads the planner late, where the late-frontier
-# fallback would take over. Trained with train.imitation_weight=1 (whose labels
+# step 75 on: before it the actor reads the default's own-map hint (the nearest
+# frontier on its own map), so it plays as the default early, where it is faster
+# than the planner, and reads the planner late, where the late-frontier fallback
+# would take over. Trained with train.imitation_weight=1 (whose labels
 # also start at step 75); docs/how-to/train.md measures it.
 # Which network: egocentric or paper.
 model: egocentric
@@ -16,7 +17,8 @@ egocentric:
   plan_hint: true
   # Where the hint comes from: the Frontier planner's next move (own-map: nearest frontier).
   plan_hint_source: frontier-goal
-  # The first episode step whose observation shows the hint (0: every step).
+  # The first episode step whose observation shows the planner's move (0: every
+  # step); the own-map hint stands in before it.
   plan_hint_from: 75
   # Starting weight of the learned hint term in the actor's logits.
   plan_hint_bias: 2.0

@@ -88,9 +88,11 @@ class EgocentricModelConfig:
     #: talk; observation["goal_hint"], piloc.env.goal_hint).
     plan_hint_source: str = field(default="own-map", metadata=allowed(choices=("own-map", "frontier-goal")))
     #: With plan_hint_source=frontier-goal: the first episode step whose observation
-    #: shows the goal hint (all zeros before it), so that the policy plays on its own
-    #: early and reads the planner only late, where the late-frontier fallback would
-    #: take over (model=egocentric-lean-goal-late: 75). 0 shows it every step.
+    #: shows the goal hint (all zeros before it). Until then, and for agents the
+    #: planner gives no goal, the actor reads the own-map hint, as the default model
+    #: does: the policy plays as the default early and reads the planner only late,
+    #: where the late-frontier fallback would take over
+    #: (model=egocentric-lean-goal-late: 75). 0 shows the goal hint every step.
     plan_hint_from: int = field(default=0, metadata=allowed(0))
     #: Add a frontier channel to each of the actor's views: 1 on the local view's
     #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's

@@ -41,7 +41,11 @@ With ``plan_hint_source=frontier-goal`` (``model=egocentric-lean-goal``) the
 hint is not searched here but read from the observation's ``goal_hint``:
 the next move of the Frontier planner that the environment runs beside the
 policy (:mod:`piloc.env.goal_hint`), with a goal held until it is seen and
-claims between agents that can talk.
+claims between agents that can talk. With ``plan_hint_from`` above 0
+(``model=egocentric-lean-goal-late``) the environment shows that hint only
+from that episode step on; until then, and for an agent the planner gives
+no goal, the actor reads the own-map hint searched here, as the default
+model does, so its early play keeps the default's guidance.
 
 The critic (centralised training) reads the same two views cut from the
 **global state** around each agent: the union of all agents' maps, every
@@ -237,7 +241,12 @@ class EgocentricActorCritic(nn.Module):
                                  "observation has no 'goal_hint': build the env from a config with that model "
                                  "(piloc.env.build.make_env adds it)")
             # A copy: the observation's tensor is the env's buffer, rewritten by the next step.
-            inputs["hint"] = goal_hint.reshape(e, u, planning.N_MOVES).to(torch.float32, copy=True)
+            hint = goal_hint.reshape(e, u, planning.N_MOVES).to(torch.float32, copy=True)
+            if self.hint_from:
+                # Before the goal hint is shown (all zeros), the own-map hint guides the actor.
+                own = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES).to(hint.device)
+                hint = torch.where(hint.sum(-1, keepdim=True) > 0, hint, own)
+            inputs["hint"] = hint
         elif self.uses_hint:
             inputs["hint"] = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES)
         if state is not None and self.reads_state:
