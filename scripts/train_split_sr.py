@@ -29,7 +29,7 @@ os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
 from piloc.config import load_config  # noqa: E402
 from piloc.env.build import make_env  # noqa: E402
-from piloc.eval.policies import CheckpointPolicy  # noqa: E402
+from piloc.eval.policies import CheckpointPolicy, env_options  # noqa: E402
 from piloc.train.config import TrainConfig  # noqa: E402
 from piloc.train.ship import SELECTION_SEED  # noqa: E402
 from piloc.train.validation import Validator  # noqa: E402
@@ -61,13 +61,7 @@ def play(files: list[str], scenarios: int, seed: int, experiment: str = "piloc",
     config = load_config(experiment, list(overrides))
     policies = policies_for(files, temperature, hint_offset)
     # A file that reads the Frontier goal hint needs an env that plans it (the others ignore it).
-    hinted = [policy for policy in policies if policy.reads_goal_hint]
-    shown_from = {policy.goal_hint_from for policy in hinted}
-    if len(shown_from) > 1:
-        raise ValueError(f"the files read the goal hint from different steps ({sorted(shown_from)}, plan_hint_from); "
-                         "compare them in separate runs")
-    env = make_env(config, scenarios, split="train", autoreset=False, goal_hint=True if hinted else None,
-                   goal_hint_from=shown_from.pop() if shown_from else None)
+    env = make_env(config, scenarios, split="train", autoreset=False, **env_options(*policies))
     validator = Validator(env, scenarios, seed, int(config.world.max_steps))
     rows = []
     for path, policy in zip(files, policies):

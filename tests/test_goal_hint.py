@@ -322,6 +322,11 @@ def test_a_late_hint_policy_file_tells_the_evaluator_from_which_step_to_show_it(
     assert played.reads_goal_hint and played.goal_hint_from == SHOWN_FROM
     assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM}
     assert env_options(FrontierBaseline()) == {}
+    assert env_options(played, FrontierBaseline()) == env_options(played)
+    from types import SimpleNamespace
+    earlier = SimpleNamespace(reads_goal_hint=True, goal_hint_from=0)
+    with pytest.raises(ValueError, match=r"different steps \(\[0, 6\]"):
+        env_options(played, earlier)
     # The experiment's own model reads no hint; the env built for the file shows it from its step.
     config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
     env = make_env(config, 2, world=WORLD, maps=MAPS, **env_options(played))

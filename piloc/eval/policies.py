@@ -151,16 +151,25 @@ class CheckpointPolicy:
             return self.loaded.act(observation, deterministic=False, draws=sample_draws(env, self.seed))
 
 
-def env_options(policy) -> dict:
-    """The :func:`piloc.env.build.make_env` options an environment needs to play ``policy``.
+def env_options(*policies) -> dict:
+    """The :func:`piloc.env.build.make_env` options an environment needs to play ``policies``.
 
     A network that reads the Frontier goal hint (``plan_hint_source=frontier-goal``)
     gets it whatever the experiment's model, shown from the step it was
-    trained with (``plan_hint_from``); other policies need nothing.
+    trained with (``plan_hint_from``); other policies need nothing. Policies
+    that share one environment must agree on that step.
+
+    Raises:
+        ValueError: when the policies read the hint from different steps.
     """
-    if not getattr(policy, "reads_goal_hint", False):
+    hinted = [policy for policy in policies if getattr(policy, "reads_goal_hint", False)]
+    if not hinted:
         return {}
-    return {"goal_hint": True, "goal_hint_from": getattr(policy, "goal_hint_from", None)}
+    shown_from = {getattr(policy, "goal_hint_from", None) for policy in hinted}
+    if len(shown_from) > 1:
+        raise ValueError(f"the policies read the goal hint from different steps ({sorted(shown_from, key=str)}, "
+                         "plan_hint_from); one environment shows it from one step only, so play them separately")
+    return {"goal_hint": True, "goal_hint_from": shown_from.pop()}
 
 
 def sample_draws(env, seed: int) -> torch.Tensor:
