@@ -15,6 +15,7 @@ from piloc.eval.config import eval_config
 from piloc.eval.policies import CheckpointPolicy, FrontierBaseline, env_options
 from piloc.eval.runner import evaluate
 from piloc.train.config import EgocentricModelConfig
+from piloc.train.features import MASKED_LOGIT
 from piloc.train.imitation import NO_LABEL, teacher_labels
 from piloc.train.mappo import train
 from piloc.train.policy import load_policy
@@ -336,3 +337,74 @@ def test_a_late_hint_policy_file_tells_the_evaluator_from_which_step_to_show_it(
     # piloc render plays it too (it builds its own one-world env).
     frames, summary = record_scenario(config, played, eval_config(config, seed=0), scenario=1)
     assert len(frames) == summary["steps"] + 1
+
+
+# --- plan_hint_flag: the actor reads which hint it has (model=egocentric-lean-goal-switch) ---
+
+SWITCH_NET = replace(GOAL_NET, egocentric=replace(GOAL_NET.egocentric, plan_hint_from=SHOWN_FROM,
+                                                  plan_hint_flag=True))
+
+
+def test_a_flagged_actor_reads_the_shown_flag_and_weighs_each_kind_of_hint_with_its_own_weight():
+    from piloc.train.egocentric import EgocentricActorCritic
+
+    env = late_env(WORLD, 3)
+    observation = env.reset(seed=6)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, SWITCH_NET)
+    assert model.hint_flag
+    # Silence the network's own logits, so the logits are exactly the weighted hint.
+    torch.nn.init.zeros_(model.actor.out.weight)
+    torch.nn.init.zeros_(model.actor.out.bias)
+    with torch.no_grad():
+        model.actor.hint_weight.fill_(1.5)
+        model.actor.goal_hint_weight.fill_(4.0)
+    early = late = 0
+    for _ in range(2 * SHOWN_FROM):
+        inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+        shown = observation["goal_hint"].sum(-1) > 0                                   # [B, U]
+        assert torch.equal(inputs["hint_shown"][..., 0], shown.float()), "1 exactly where the planner's move is shown"
+        weight = torch.where(shown, 4.0, 1.5)[..., None]
+        expected = torch.where(inputs["mask"], weight * inputs["hint"], torch.full_like(inputs["hint"], MASKED_LOGIT))
+        logits = model.logits_of(inputs)
+        allowed = inputs["mask"]
+        assert torch.allclose(logits[allowed], expected[allowed])
+        early += int((~shown).sum())
+        late += int(shown.sum())
+        observation, *_ = env.step(env.goal_hint.moves)
+    assert early > 0 and late > 0
+    # The flag is an input of the hidden layer too: changing it changes the logits.
+    torch.manual_seed(0)
+    fresh = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, SWITCH_NET)
+    inputs = fresh.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+    flipped = dict(inputs, hint_shown=1.0 - inputs["hint_shown"])
+    assert not torch.allclose(fresh.logits_of(inputs), fresh.logits_of(flipped))
+    # Both weights learn: a step on "follow the hint" moves each one.
+    loss = -(torch.log_softmax(fresh.logits_of(inputs), -1) * inputs["hint"]).sum()
+    loss.backward()
+    assert fresh.actor.hint_weight.grad is not None and fresh.actor.goal_hint_weight.grad is not None
+    # A local critic reads the flag as well and still gives one value per agent.
+    local = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, replace(SWITCH_NET, critic_input="local"))
+    prepared = local.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+    assert local.value_of(prepared).shape == (3, WORLD.n_agents)
+
+
+def test_plan_hint_flag_needs_a_late_hint_and_a_hint_weight():
+    with pytest.raises(ConfigError, match="needs plan_hint_from above 0"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal", plan_hint_bias=2.0,
+                              plan_hint_flag=True).validate()
+    with pytest.raises(ConfigError, match="plan_hint_bias above 0"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal", plan_hint_from=75,
+                              plan_hint_flag=True).validate()
+    shipped = train_config(load_config("piloc", ["model=egocentric-lean-goal-switch"])).network.egocentric
+    assert shipped.plan_hint_flag and shipped.plan_hint_from == 75 and shipped.plan_hint_bias == 2.0
+
+
+def test_a_flagged_policy_file_trains_loads_and_plays(tmp_path):
+    train(tiny_config(network=SWITCH_NET, total_env_steps=4 * 8 * 2), WORLD, tmp_path, env_factory=late_env)
+    played = CheckpointPolicy(str(tmp_path / "policy.pt"), seed=0)
+    assert played.goal_hint_from == SHOWN_FROM
+    actor = load_policy(str(tmp_path / "policy.pt")).model.actor
+    assert actor.flagged and actor.goal_hint_weight.item() != 2.0, "the planner's hint weight was trained"
+    config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
+    result = evaluate(config, played, eval_config(config, seed=0))
+    assert len(result.episodes["success"]) == 3

@@ -94,6 +94,12 @@ class EgocentricModelConfig:
     #: where the late-frontier fallback would take over
     #: (model=egocentric-lean-goal-late: 75). 0 shows the goal hint every step.
     plan_hint_from: int = field(default=0, metadata=allowed(0))
+    #: With plan_hint_from above 0 and a plan_hint_bias: the actor also reads one
+    #: more input, 1 where its hint is the planner's move and 0 where it is the
+    #: own-map hint, and adds each kind of hint to its logits with its own learned
+    #: weight. The network can then tell the episode's planner part from its own
+    #: part and follow each as much as it pays (model=egocentric-lean-goal-switch).
+    plan_hint_flag: bool = False
     #: Add a frontier channel to each of the actor's views: 1 on the local view's
     #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's
     #: blocks holding such a cell (piloc.train.view_kernels). The coarse view's means
@@ -109,6 +115,11 @@ class EgocentricModelConfig:
             raise ConfigError(f"train.network.egocentric.plan_hint_from={self.plan_hint_from} delays the Frontier goal "
                               "hint, so it needs plan_hint_source=frontier-goal (model=egocentric-lean-goal-late "
                               "sets both)")
+        if self.plan_hint_flag and not (self.plan_hint_from and self.plan_hint_bias):
+            raise ConfigError("train.network.egocentric.plan_hint_flag=true tells the planner's hint from the own-map "
+                              f"hint, so it needs plan_hint_from above 0 (got {self.plan_hint_from}) and a "
+                              f"plan_hint_bias above 0 (got {self.plan_hint_bias}); "
+                              "model=egocentric-lean-goal-switch sets all three")
         if self.plan_hint_bias and not self.plan_hint:
             raise ConfigError(f"train.network.egocentric.plan_hint_bias={self.plan_hint_bias} adds the plan hint to "
                               "the logits, so it needs plan_hint=true (model=egocentric-hint-bias sets both)")

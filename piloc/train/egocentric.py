@@ -45,7 +45,11 @@ claims between agents that can talk. With ``plan_hint_from`` above 0
 (``model=egocentric-lean-goal-late``) the environment shows that hint only
 from that episode step on; until then, and for an agent the planner gives
 no goal, the actor reads the own-map hint searched here, as the default
-model does, so its early play keeps the default's guidance.
+model does, so its early play keeps the default's guidance. With
+``plan_hint_flag`` (``model=egocentric-lean-goal-switch``) the actor also
+reads which of the two hints it has (1: the planner's move, 0: its own
+map's) and weighs each with its own learned weight, so the one network can
+follow the planner closely in the late part and play its own game early.
 
 The critic (centralised training) reads the same two views cut from the
 **global state** around each agent: the union of all agents' maps, every
@@ -61,7 +65,7 @@ the coarse window: prepared inputs (:meth:`EgocentricActorCritic.prepare`)
 the frontier channel), ``mask`` bool
 [E, U, 4], and for a state critic ``state_local`` [E, U, S, S, 6],
 ``state_coarse`` [E, U, W, W, 5], ``scalars`` [E, 2], and with ``plan_hint``
-``hint`` [E, U, 4]. Channels-last views of
+``hint`` [E, U, 4] (with ``plan_hint_flag`` also ``hint_shown`` [E, U, 1]). Channels-last views of
 NCHW tensors are the memory format in which oneDNN's convolutions are fast.
 """
 
@@ -147,14 +151,29 @@ class HintBiasedNet(EgoNet):
     The hint (float32 [K, 4], one-hot or zeros) is the network's scalar input
     as well. ``hint_weight`` is one learned float32 scalar; the output layer
     starts near zero (gain 0.01), so at first the logits are the weighted hint.
+
+    With ``plan_hint_flag`` the network also takes ``shown`` (float32 [K, 1]:
+    1 where the hint is the planner's move, 0 where it is the own-map hint) as
+    a fifth scalar input, and weighs the planner's hint with a second learned
+    scalar, ``goal_hint_weight``, which starts where ``hint_weight`` does.
     """
 
     def __init__(self, local_channels: int, coarse_channels: int, cfg: EgocentricModelConfig):
-        super().__init__(local_channels, coarse_channels, planning.N_MOVES, N_ACTIONS, 0.01, cfg)
+        self.flagged = bool(cfg.plan_hint_flag)
+        super().__init__(local_channels, coarse_channels, planning.N_MOVES + int(self.flagged), N_ACTIONS, 0.01, cfg)
         self.hint_weight = nn.Parameter(torch.tensor(float(cfg.plan_hint_bias)))
+        if self.flagged:
+            self.goal_hint_weight = nn.Parameter(torch.tensor(float(cfg.plan_hint_bias)))
 
-    def forward(self, local: torch.Tensor, coarse: torch.Tensor, hint: torch.Tensor) -> torch.Tensor:
-        return super().forward(local, coarse, hint) + self.hint_weight * hint.float()
+    def forward(self, local: torch.Tensor, coarse: torch.Tensor, hint: torch.Tensor,
+                shown: torch.Tensor | None = None) -> torch.Tensor:
+        if not self.flagged:
+            return super().forward(local, coarse, hint) + self.hint_weight * hint.float()
+        if shown is None:
+            raise ValueError("this actor reads plan_hint_flag's input: give forward() the hint's 'shown' flag")
+        shown = shown.float()
+        weight = self.hint_weight * (1.0 - shown) + self.goal_hint_weight * shown        # [K, 1]
+        return super().forward(local, coarse, torch.cat([hint, shown], dim=1)) + weight * hint.float()
 
 
 def _flat(x: torch.Tensor) -> torch.Tensor:
@@ -187,6 +206,8 @@ class EgocentricActorCritic(nn.Module):
         self.hint_source = ego.plan_hint_source if self.uses_hint else None
         #: The first episode step whose goal hint the environment shows this actor (0: all).
         self.hint_from = int(ego.plan_hint_from) if self.hint_source == "frontier-goal" else 0
+        #: Whether the actor also reads which kind of hint it has (plan_hint_flag).
+        self.hint_flag = bool(ego.plan_hint_flag) and self.hint_from > 0
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
         if self.uses_hint and ego.plan_hint_bias:
             self.actor = HintBiasedNet(local_channels, coarse_channels, ego)
@@ -199,7 +220,7 @@ class EgocentricActorCritic(nn.Module):
             # free, obstacle, staleness, agents, pheromone, own trail | free, obstacle, staleness, agents, pheromone
             self.critic = EgoNet(6, 5, scalars, 1, 1.0, ego)
         elif cfg.critic_input == "local":
-            self.critic = EgoNet(local_channels, coarse_channels, hint_inputs, 1, 1.0, ego)
+            self.critic = EgoNet(local_channels, coarse_channels, hint_inputs + int(self.hint_flag), 1, 1.0, ego)
         else:
             raise ValueError(f"model=egocentric supports critic_input 'state' or 'local', not {cfg.critic_input!r}")
         self.uses_scalars = scalars > 0
@@ -245,7 +266,10 @@ class EgocentricActorCritic(nn.Module):
             if self.hint_from:
                 # Before the goal hint is shown (all zeros), the own-map hint guides the actor.
                 own = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES).to(hint.device)
-                hint = torch.where(hint.sum(-1, keepdim=True) > 0, hint, own)
+                shown = hint.sum(-1, keepdim=True) > 0                                   # [E, U, 1]
+                hint = torch.where(shown, hint, own)
+                if self.hint_flag:
+                    inputs["hint_shown"] = shown.to(torch.float32)
             inputs["hint"] = hint
         elif self.uses_hint:
             inputs["hint"] = planning.plan_hints(flat, cells).reshape(e, u, planning.N_MOVES)
@@ -270,7 +294,11 @@ class EgocentricActorCritic(nn.Module):
     def _actor_inputs(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
         """What the actor's network (and a "local" critic's) takes: the flattened views, then the hint if it reads one."""
         flat_views = (_flat(inputs["local"]), _flat(inputs["coarse"]))
-        return (*flat_views, _flat(inputs["hint"])) if self.uses_hint else flat_views
+        if not self.uses_hint:
+            return flat_views
+        if self.hint_flag:
+            return (*flat_views, _flat(inputs["hint"]), _flat(inputs["hint_shown"]))
+        return (*flat_views, _flat(inputs["hint"]))
 
     def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Critic values float32 [E, U] (normaliser units)."""
@@ -286,7 +314,10 @@ class EgocentricActorCritic(nn.Module):
         else:
             local = inputs["local"]
             e, u = local.shape[:2]
-            value = self.critic(*self._actor_inputs(inputs))
+            local_inputs = self._actor_inputs(inputs)
+            if self.hint_flag:                      # the critic's EgoNet takes the flag as one more scalar
+                local_inputs = (*local_inputs[:2], torch.cat(local_inputs[2:], dim=1))
+            value = self.critic(*local_inputs)
         return value.reshape(e, u).float()
 
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None,
