@@ -382,6 +382,7 @@ def test_a_flagged_actor_reads_the_shown_flag_and_weighs_each_kind_of_hint_with_
     loss = -(torch.log_softmax(fresh.logits_of(inputs), -1) * inputs["hint"]).sum()
     loss.backward()
     assert fresh.actor.hint_weight.grad is not None and fresh.actor.goal_hint_weight.grad is not None
+    assert fresh.actor.hint_weight.grad != 0 and fresh.actor.goal_hint_weight.grad != 0
     # A local critic reads the flag as well and still gives one value per agent.
     local = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, replace(SWITCH_NET, critic_input="local"))
     prepared = local.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])

@@ -152,9 +152,9 @@ class HintBiasedNet(EgoNet):
     as well. ``hint_weight`` is one learned float32 scalar; the output layer
     starts near zero (gain 0.01), so at first the logits are the weighted hint.
 
-    With ``plan_hint_flag`` the network also takes ``shown`` (float32 [K, 1]:
-    1 where the hint is the planner's move, 0 where it is the own-map hint) as
-    a fifth scalar input, and weighs the planner's hint with a second learned
+    With ``plan_hint_flag`` the scalar input is float32 [K, 5]: the hint, then
+    ``shown`` (1 where the hint is the planner's move, 0 where it is the
+    own-map hint), and the planner's hint is weighed with a second learned
     scalar, ``goal_hint_weight``, which starts where ``hint_weight`` does.
     """
 
@@ -165,15 +165,14 @@ class HintBiasedNet(EgoNet):
         if self.flagged:
             self.goal_hint_weight = nn.Parameter(torch.tensor(float(cfg.plan_hint_bias)))
 
-    def forward(self, local: torch.Tensor, coarse: torch.Tensor, hint: torch.Tensor,
-                shown: torch.Tensor | None = None) -> torch.Tensor:
-        if not self.flagged:
-            return super().forward(local, coarse, hint) + self.hint_weight * hint.float()
-        if shown is None:
-            raise ValueError("this actor reads plan_hint_flag's input: give forward() the hint's 'shown' flag")
-        shown = shown.float()
-        weight = self.hint_weight * (1.0 - shown) + self.goal_hint_weight * shown        # [K, 1]
-        return super().forward(local, coarse, torch.cat([hint, shown], dim=1)) + weight * hint.float()
+    def forward(self, local: torch.Tensor, coarse: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+        hint = scalars[:, :planning.N_MOVES].float()
+        if self.flagged:
+            shown = scalars[:, planning.N_MOVES:].float()                                # [K, 1]
+            weight = self.hint_weight * (1.0 - shown) + self.goal_hint_weight * shown
+        else:
+            weight = self.hint_weight
+        return super().forward(local, coarse, scalars) + weight * hint
 
 
 def _flat(x: torch.Tensor) -> torch.Tensor:
@@ -207,7 +206,7 @@ class EgocentricActorCritic(nn.Module):
         #: The first episode step whose goal hint the environment shows this actor (0: all).
         self.hint_from = int(ego.plan_hint_from) if self.hint_source == "frontier-goal" else 0
         #: Whether the actor also reads which kind of hint it has (plan_hint_flag).
-        self.hint_flag = bool(ego.plan_hint_flag) and self.hint_from > 0
+        self.hint_flag = bool(ego.plan_hint_flag)
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
         if self.uses_hint and ego.plan_hint_bias:
             self.actor = HintBiasedNet(local_channels, coarse_channels, ego)
@@ -292,12 +291,16 @@ class EgocentricActorCritic(nn.Module):
         return feat.apply_mask(logits, inputs["mask"]) if self.cfg.action_mask else logits
 
     def _actor_inputs(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
-        """What the actor's network (and a "local" critic's) takes: the flattened views, then the hint if it reads one."""
+        """What the actor's network (and a "local" critic's) takes: the flattened views, then its scalars.
+
+        The scalars are the hint if it reads one, followed by ``hint_shown``
+        with ``plan_hint_flag`` (float32 [E*U, 4] or [E*U, 5]).
+        """
         flat_views = (_flat(inputs["local"]), _flat(inputs["coarse"]))
         if not self.uses_hint:
             return flat_views
         if self.hint_flag:
-            return (*flat_views, _flat(inputs["hint"]), _flat(inputs["hint_shown"]))
+            return (*flat_views, _flat(torch.cat([inputs["hint"], inputs["hint_shown"]], dim=-1)))
         return (*flat_views, _flat(inputs["hint"]))
 
     def value_of(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -314,10 +317,7 @@ class EgocentricActorCritic(nn.Module):
         else:
             local = inputs["local"]
             e, u = local.shape[:2]
-            local_inputs = self._actor_inputs(inputs)
-            if self.hint_flag:                      # the critic's EgoNet takes the flag as one more scalar
-                local_inputs = (*local_inputs[:2], torch.cat(local_inputs[2:], dim=1))
-            value = self.critic(*local_inputs)
+            value = self.critic(*self._actor_inputs(inputs))
         return value.reshape(e, u).float()
 
     def logits(self, grid: torch.Tensor, pheromone: torch.Tensor | None,
