@@ -141,6 +141,35 @@ def test_the_imitation_term_logs_its_loss_share_and_agreement(tmp_path):
         assert float(row["imitation_loss"]) > 0.0 and 0.0 <= float(row["imitation_agreement"]) <= 1.0
 
 
+def test_the_term_starts_at_its_update_and_the_updates_before_are_plain_mappo(tmp_path):
+    import csv
+
+    settings = dict(total_env_steps=4 * 8 * 6, curriculum=False, imitation_after=0)
+    train(tiny_config(**settings), WORLD, tmp_path / "ppo", env_factory=teacher_env)
+    train(tiny_config(**settings, imitation_weight=1.0, imitation_from_update=4), WORLD, tmp_path / "late",
+          env_factory=teacher_env)
+    with open(tmp_path / "late" / "metrics.csv") as handle:
+        rows = {int(row["update"]): row for row in csv.DictReader(handle)}
+    with open(tmp_path / "ppo" / "metrics.csv") as handle:
+        plain = {int(row["update"]): row for row in csv.DictReader(handle)}
+    for update in (1, 2, 3):
+        assert rows[update]["imitation_share"] == "", update  # metrics.csv writes NaN as an empty cell
+        # Without the term the run is the plain one, update for update.
+        assert rows[update]["policy_loss"] == plain[update]["policy_loss"], update
+    for update in (4, 5, 6):
+        assert 0.0 < float(rows[update]["imitation_share"]) <= 1.0, update
+        assert float(rows[update]["imitation_loss"]) > 0.0, update
+    assert rows[4]["policy_loss"] != plain[4]["policy_loss"]
+
+
+def test_a_run_whose_term_starts_late_resumes_bit_identically(tmp_path):
+    config = tiny_config(imitation_weight=1.0, imitation_after=2, imitation_from_update=4,
+                         total_env_steps=4 * 8 * 5)
+    straight, resumed = straight_and_resumed(config, tmp_path, teacher_env)
+    for name, weights in straight["model"].items():
+        assert torch.equal(weights, resumed["model"][name]), name
+
+
 def test_imitation_without_a_teacher_env_or_with_another_trainer_is_refused(tmp_path):
     plain = lambda world, batch_size: make_env(load_config("piloc"), batch_size, world=world, maps=MAPS)  # noqa: E731
     with pytest.raises(ValueError, match="plans no goal hint"):
@@ -149,4 +178,8 @@ def test_imitation_without_a_teacher_env_or_with_another_trainer_is_refused(tmp_
         train_config(load_config("piloc", ["algo=qmix", "train.imitation_weight=1"]))
     with pytest.raises(ConfigError, match="imitation_after"):
         train_config(load_config("piloc", ["train.imitation_after=-1"]))
+    with pytest.raises(ConfigError, match="imitation_from_update=5 starts an imitation term, but"):
+        train_config(load_config("piloc", ["train.imitation_from_update=5"]))
+    with pytest.raises(ConfigError, match="imitation_from_update"):
+        train_config(load_config("piloc", ["train.imitation_weight=1", "train.imitation_from_update=-1"]))
     assert replace(tiny_config(), imitation_weight=0.0).validate().imitation_weight == 0.0

@@ -365,6 +365,11 @@ class TrainConfig:
     imitation_weight: float = field(default=0.0, metadata=allowed(0.0))
     #: First episode step whose samples are imitated (late-frontier's ``after``).
     imitation_after: int = field(default=75, metadata=allowed(0))
+    #: First update with the imitation term (0 and 1: from the first). Before it the
+    #: run is plain MAPPO and labels nothing, so the policy learns its own play first
+    #: and the term then teaches only the late moves on top of it; the run stays one
+    #: run from scratch, resumable and bit-identical like any other.
+    imitation_from_update: int = field(default=0, metadata=allowed(0))
 
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
@@ -433,6 +438,9 @@ class TrainConfig:
         if self.algo != "mappo" and self.imitation_weight:
             raise ConfigError(f"train.imitation_weight={self.imitation_weight} is for algo=mappo; algo={self.algo} "
                               "has no imitation term (set train.imitation_weight=0)")
+        if self.imitation_from_update and not self.imitation_weight:
+            raise ConfigError(f"train.imitation_from_update={self.imitation_from_update} starts an imitation term, "
+                              "but train.imitation_weight is 0 (set a weight above 0, or imitation_from_update=0)")
         if self.algo != "mappo" and self.precision == "bfloat16":
             raise ConfigError(f"train.precision=bfloat16 is for algo=mappo; algo={self.algo} trains in float32 "
                               "(use precision auto or float32)")

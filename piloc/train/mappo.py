@@ -707,6 +707,9 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 optimizer.param_groups[0]["lr"] = fraction * cfg.lr
                 optimizer.param_groups[1]["lr"] = fraction * cfg.critic_lr
             model.eval()
+            # The term starts at its update (train.imitation_from_update); before it
+            # nothing is labelled, so those updates are plain MAPPO.
+            imitating_now = imitating and update >= cfg.imitation_from_update
 
             # ============================================================ rollout
             for t in range(T):
@@ -714,7 +717,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                 inputs = live_inputs()
                 for key, value in inputs.items():
                     storage[key][t].copy_(value)
-                if imitating:
+                if imitating_now:
                     labels[t] = teacher_labels(env, cfg.imitation_after)
                 with torch.no_grad(), autocast():
                     step_actions, step_logprob = sample_actions(model.logits_of(inputs), sampler)
@@ -787,7 +790,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
             flat_advantages = advantages.reshape(n_samples, U)
             flat_targets = value_norm.normalize(returns).reshape(n_samples, U)
             flat_old_values = value_norm.normalize(values).reshape(n_samples, U)
-            flat_labels = labels.reshape(n_samples, U).to(device) if imitating else None
+            flat_labels = labels.reshape(n_samples, U).to(device) if imitating_now else None
             stats = {"policy_loss": [], "value_loss": [], "entropy": [], "approx_kl": [], "clip_fraction": [],
                      "grad_norm_actor": [], "grad_norm_critic": []}
             if imitating:
@@ -809,7 +812,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     v_loss = value_loss(new_values.float(), flat_old_values[batch],
                                         flat_targets[batch], cfg.value_clip)
                     loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
-                    if imitating:
+                    if imitating_now:
                         imitation, imitation_stats = imitation_loss(log_probs, flat_labels[batch])
                         loss = loss + cfg.imitation_weight * imitation
                         for key, value in imitation_stats.items():
