@@ -1,6 +1,7 @@
 """The analysis scripts in scripts/ measure what they say."""
 
 import importlib.util
+import math
 import pathlib
 
 import pytest
@@ -221,3 +222,42 @@ def test_ensemble_plays_one_file_once_and_compares_it_with_frontier(monkeypatch,
     out = capsys.readouterr().out
     assert len(played) == 2, "the file once, then Frontier: the average of one file is not played again"
     assert "averaged (" not in out and "the file against Frontier: pairs won / lost" in out
+
+
+def test_episode_split_pools_a_comparisons_episode_files_and_splits_them_at_the_step(tmp_path, capsys):
+    from piloc.eval.policies import RandomPolicy
+
+    script = load_script("episode_split")
+    config = load_config("piloc", OVERRIDES)
+    settings = eval_config(config)
+    settings.scenarios, settings.max_steps, settings.split = 6, 40, "train"
+    played = {}
+    for name, policy in (("frontier", FrontierBaseline()), ("random", RandomPolicy(seed=0))):
+        for seed in (0, 1):
+            settings.seed = seed
+            result = evaluate(config, policy, settings)
+            result.to_csv(tmp_path / "runs" / f"{name}-s{seed}" / "episodes.csv")
+            played.setdefault(name, []).append(result.episodes)
+    splits = {split.name: split for split in script.main([str(tmp_path), "--step", "20"])}
+    assert sorted(splits) == ["frontier", "random"]
+    for name, episodes in played.items():
+        steps = [s for e in episodes for s in e["steps"]]
+        success = [bool(s) for e in episodes for s in e["success"]]
+        past = [s for s in steps if s >= 20]
+        split = splits[name]
+        assert (split.episodes, split.failures) == (12, success.count(False))
+        assert split.average_steps == pytest.approx(sum(steps) / 12)
+        assert split.solved_before == pytest.approx(sum(ok and s < 20 for s, ok in zip(steps, success)) / 12)
+        if past:
+            assert split.length_past == pytest.approx(sum(past) / len(past))
+        else:
+            assert math.isnan(split.length_past)
+    assert f"| frontier | 12 | {splits['frontier'].failures} |" in capsys.readouterr().out
+    only_seed_1 = script.main([str(tmp_path), "--seeds", "1", "--names", "random"])
+    assert [split.episodes for split in only_seed_1] == [6]
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path), "--seeds", "2"])
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path), "--names", "qmix"])
+    with pytest.raises(FileNotFoundError, match="has no runs/ folder"):
+        script.episode_files(tmp_path / "runs")
