@@ -87,6 +87,12 @@ class AveragedPolicy:
             raise ValueError(f"the files read the goal hint from different steps ({sorted(shown_from)}, plan_hint_from); "
                              "one environment can show it from one step only")
         self.goal_hint_from = shown_from.pop() if shown_from else None
+        fresh = {bool(getattr(model, "hint_fresh", False)) for model in self.models
+                 if getattr(model, "hint_source", None) == "frontier-goal"}
+        if len(fresh) > 1:
+            raise ValueError("some files plan the goal hint's goals afresh when it is first shown (plan_hint_fresh) "
+                             "and some hold them from the start; one environment can plan it one way only")
+        self.goal_hint_fresh = fresh.pop() if fresh else False
         self.name = "averaged" if len(paths) > 1 else str(paths[0])
 
     def reset(self, env, mask: torch.Tensor) -> None:

@@ -307,6 +307,69 @@ def test_a_late_hint_model_reads_the_own_map_hint_until_the_goal_hint_is_shown()
     assert torch.equal(always.prepare(observation["grid"], observation["pheromone"], goal_hint=hidden)["hint"], hidden)
 
 
+def fresh_env(world, batch_size, fresh=True, shown_from=SHOWN_FROM, autoreset=True):
+    config = load_config("piloc", ["model=egocentric-lean-goal-late",
+                                   f"train.network.egocentric.plan_hint_from={shown_from}",
+                                   f"train.network.egocentric.plan_hint_fresh={str(fresh).lower()}"])
+    return make_env(config, batch_size, world=world, maps=MAPS, autoreset=autoreset)
+
+
+def late_moves_beside_the_fallback(fresh: bool, seed: int):
+    """Play one batch of episodes in two copies of the small world alike, as the evaluator plays them (all
+    from step 0, no auto-reset): a random walk, with the late-frontier fallback taking over from SHOWN_FROM
+    in one copy, while the other plans the late goal hint. Counts the agent-steps the fallback takes over
+    where the hint's label is and is not the fallback's move."""
+    from piloc_plugins.fallback import LateFrontierPlanner
+
+    hinted = fresh_env(WORLD, 16, fresh=fresh, autoreset=False)
+    plain = make_env(load_config("piloc"), 16, world=WORLD, maps=MAPS, autoreset=False)
+    hinted.reset(seed=seed)
+    plain.reset(seed=seed)
+    fallback = LateFrontierPlanner(plain.sim, after=SHOWN_FROM)
+    fallback.reset(torch.ones(16, dtype=torch.uint8))
+    draws = torch.Generator().manual_seed(seed)
+    same = differ = 0
+    for _ in range(WORLD.max_steps):
+        labels = teacher_labels(hinted, SHOWN_FROM)
+        actions = fallback.override(torch.randint(0, 4, (16, WORLD.n_agents), generator=draws, dtype=torch.int32))
+        taken = fallback.active()
+        assert torch.equal(labels >= 0, taken), "labelled exactly where the fallback takes over"
+        same += int((labels[taken] == actions[taken].to(labels.dtype)).sum())
+        differ += int((labels[taken] != actions[taken].to(labels.dtype)).sum())
+        _, _, terminated, truncated, _ = hinted.step(actions)
+        _, _, plain_terminated, plain_truncated, _ = plain.step(actions)
+        assert torch.equal(terminated, plain_terminated) and torch.equal(truncated, plain_truncated)
+    return same, differ
+
+
+def test_a_fresh_goal_hint_is_the_late_frontier_fallbacks_move_step_for_step():
+    for seed in (5, 6):
+        same, differ = late_moves_beside_the_fallback(fresh=True, seed=seed)
+        assert same > 100 and differ == 0, (seed, same, differ)
+    # Goals held from the episode's start (plan_hint_fresh=false) were chosen where the walk had been.
+    assert late_moves_beside_the_fallback(fresh=False, seed=6)[1] > 0
+
+
+def test_a_fresh_hint_needs_a_step_to_be_shown_from_and_policy_files_record_it(tmp_path):
+    with pytest.raises(ConfigError, match="plan_hint_fresh=true makes the planner choose its goals afresh"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal", plan_hint_fresh=True).validate()
+    from piloc.env.goal_hint import GoalHint
+
+    with pytest.raises(ValueError, match="needs shown_from above 0"):
+        GoalHint(goal_env(WORLD, 2).sim, shown_from=0, fresh=True)
+    net = replace(GOAL_NET, egocentric=replace(GOAL_NET.egocentric, plan_hint_from=SHOWN_FROM, plan_hint_fresh=True))
+    train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path / "fresh",
+          env_factory=lambda world, batch_size: fresh_env(world, batch_size))
+    played = CheckpointPolicy(str(tmp_path / "fresh" / "policy.pt"), seed=0)
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True}
+    config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
+    assert make_env(config, 2, world=WORLD, maps=MAPS, **env_options(played)).goal_hint.fresh
+    from types import SimpleNamespace
+    held = SimpleNamespace(reads_goal_hint=True, goal_hint_from=SHOWN_FROM, goal_hint_fresh=False)
+    with pytest.raises(ValueError, match="play them separately"):
+        env_options(played, held)
+
+
 def test_plan_hint_from_needs_the_frontier_goal_and_an_episode_step():
     with pytest.raises(ConfigError, match="needs plan_hint_source=frontier-goal"):
         EgocentricModelConfig(plan_hint=True, plan_hint_from=75).validate()
@@ -321,7 +384,7 @@ def test_a_late_hint_policy_file_tells_the_evaluator_from_which_step_to_show_it(
     train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path, env_factory=late_env)
     played = CheckpointPolicy(str(tmp_path / "policy.pt"), seed=0)
     assert played.reads_goal_hint and played.goal_hint_from == SHOWN_FROM
-    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM}
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": False}
     assert env_options(FrontierBaseline()) == {}
     assert env_options(played, FrontierBaseline()) == env_options(played)
     from types import SimpleNamespace

@@ -25,6 +25,12 @@ planner's move only late in an episode, where the ``late-frontier`` fallback
 would take over. The planner still plans every step (its goals must be
 current when the hint appears), and :attr:`GoalHint.moves` holds its move
 whether shown or not, for the imitation labels (:mod:`piloc.train.imitation`).
+With ``fresh`` (the model option ``plan_hint_fresh``) the planner instead
+forgets its goals until the hint is shown, so at ``shown_from`` it chooses
+them as the ``late-frontier`` fallback does at its ``after``: nearest
+unclaimed frontier from where the agent stands then, not a goal picked
+early in the episode from where the policy had walked it. From that step
+on its moves are that fallback's, step for step.
 """
 
 from __future__ import annotations
@@ -43,15 +49,22 @@ class GoalHint:
         sim: the simulator whose state the planner reads (never writes).
         shown_from: the first episode step whose observation shows the hint
             (0: every step); before it the hint is all zeros.
+        fresh: forget the planner's goals up to and including step
+            ``shown_from`` (needs ``shown_from`` above 0), so the goals of
+            the shown hint are chosen when it is first shown.
         options: :class:`~piloc.eval.frontier.FrontierPolicy`'s (claim range and
             radius, goal_done); the baseline's defaults when absent.
     """
 
-    def __init__(self, sim, shown_from: int = 0, **options):
+    def __init__(self, sim, shown_from: int = 0, fresh: bool = False, **options):
         if isinstance(shown_from, bool) or int(shown_from) != shown_from or shown_from < 0:
             raise ValueError(f"the goal hint's shown_from must be an episode step, an integer >= 0; got {shown_from!r}")
+        if fresh and not shown_from:
+            raise ValueError("a fresh goal hint chooses its goals when it is first shown, so it needs shown_from "
+                             f"above 0; got shown_from={shown_from}")
         self.sim = sim
         self.shown_from = int(shown_from)
+        self.fresh = bool(fresh)
         self.planner = FrontierPolicy(sim, **options)
         B, U = sim.batch_size, sim.config.n_agents
         self.hint = torch.zeros(B, U, N_MOVES, dtype=torch.float32, device=sim.device)
@@ -69,6 +82,12 @@ class GoalHint:
         """
         if restarted is not None:
             self.planner.reset(restarted)
+        if self.fresh:
+            # Up to the first shown step the goals are dropped before planning, so the
+            # goals planned at shown_from are chosen then, as late-frontier chooses them.
+            early = self.sim.step_count.to(self.hint.device) <= self.shown_from
+            if bool(early.any()):
+                self.planner.reset(early.to(torch.uint8))
         self.moves.copy_(self.planner.act().to(torch.int64))                 # [B, U]
         shown = self.planner.goals()[..., 0] >= 0                            # [B, U]
         if self.shown_from:

@@ -139,6 +139,8 @@ class CheckpointPolicy:
         self.reads_goal_hint = getattr(model, "hint_source", None) == "frontier-goal"
         #: The first episode step whose goal hint the network was trained to see (plan_hint_from).
         self.goal_hint_from = int(getattr(model, "hint_from", 0))
+        #: Whether its goals are chosen afresh when the hint is first shown (plan_hint_fresh).
+        self.goal_hint_fresh = bool(getattr(model, "hint_fresh", False))
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):
@@ -169,7 +171,12 @@ def env_options(*policies) -> dict:
     if len(shown_from) > 1:
         raise ValueError(f"the policies read the goal hint from different steps ({sorted(shown_from, key=str)}, "
                          "plan_hint_from); one environment shows it from one step only, so play them separately")
-    return {"goal_hint": True, "goal_hint_from": shown_from.pop()}
+    fresh = {bool(getattr(policy, "goal_hint_fresh", False)) for policy in hinted}
+    if len(fresh) > 1:
+        raise ValueError("some of the policies read a goal hint whose goals are chosen when it is first shown "
+                         "(plan_hint_fresh) and some one whose goals are held from the start; one environment "
+                         "plans it one way, so play them separately")
+    return {"goal_hint": True, "goal_hint_from": shown_from.pop(), "goal_hint_fresh": fresh.pop()}
 
 
 def sample_draws(env, seed: int) -> torch.Tensor:

@@ -94,6 +94,12 @@ class EgocentricModelConfig:
     #: where the late-frontier fallback would take over
     #: (model=egocentric-lean-goal-late: 75). 0 shows the goal hint every step.
     plan_hint_from: int = field(default=0, metadata=allowed(0))
+    #: With plan_hint_from above 0: the planner forgets its goals until the hint is
+    #: shown, so at plan_hint_from it chooses them afresh, as the late-frontier
+    #: fallback does at its ``after``, and from then on its move is that fallback's
+    #: move, step for step. False keeps the goals it held from the episode's start
+    #: (chosen where the policy had walked the agent by then).
+    plan_hint_fresh: bool = False
     #: With plan_hint_from above 0 and a plan_hint_bias: the actor also reads one
     #: more input, 1 where its hint is the planner's move and 0 where it is the
     #: own-map hint, and adds each kind of hint to its logits with its own learned
@@ -115,6 +121,10 @@ class EgocentricModelConfig:
             raise ConfigError(f"train.network.egocentric.plan_hint_from={self.plan_hint_from} delays the Frontier goal "
                               "hint, so it needs plan_hint_source=frontier-goal (model=egocentric-lean-goal-late "
                               "sets both)")
+        if self.plan_hint_fresh and not self.plan_hint_from:
+            raise ConfigError("train.network.egocentric.plan_hint_fresh=true makes the planner choose its goals afresh "
+                              "when the hint is first shown, so it needs plan_hint_from above 0 "
+                              "(model=egocentric-lean-goal-late sets 75)")
         if self.plan_hint_flag and not (self.plan_hint_from and self.plan_hint_bias):
             raise ConfigError("train.network.egocentric.plan_hint_flag=true tells the planner's hint from the own-map "
                               f"hint, so it needs plan_hint_from above 0 (got {self.plan_hint_from}) and a "
