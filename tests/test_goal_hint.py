@@ -357,6 +357,8 @@ def test_a_fresh_hint_needs_a_step_to_be_shown_from_and_policy_files_record_it(t
 
     with pytest.raises(ValueError, match="needs shown_from above 0"):
         GoalHint(goal_env(WORLD, 2).sim, shown_from=0, fresh=True)
+    shipped = train_config(load_config("piloc", ["model=egocentric-lean-goal-fresh"])).network.egocentric
+    assert shipped.plan_hint_fresh and shipped.plan_hint_flag and shipped.plan_hint_from == 75
     net = replace(GOAL_NET, egocentric=replace(GOAL_NET.egocentric, plan_hint_from=SHOWN_FROM, plan_hint_fresh=True))
     train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path / "fresh",
           env_factory=lambda world, batch_size: fresh_env(world, batch_size))
