@@ -22,8 +22,8 @@ With ``shown_from`` above 0 (the model option ``plan_hint_from``,
 ``model=egocentric-lean-goal-late``) the hint stays all zeros until the
 episode reaches that step: the policy plays on its own early, and reads the
 planner's move only late in an episode, where the ``late-frontier`` fallback
-would take over. The planner still plans every step (its goals must be
-current when the hint appears), and :attr:`GoalHint.moves` holds its move
+would take over. The planner still plans every step, holding the goals it
+chose early in the episode, and :attr:`GoalHint.moves` holds its move
 whether shown or not, for the imitation labels (:mod:`piloc.train.imitation`).
 With ``fresh`` (the model option ``plan_hint_fresh``) the planner instead
 forgets its goals until the hint is shown, so at ``shown_from`` it chooses

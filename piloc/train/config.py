@@ -369,8 +369,10 @@ class TrainConfig:
     #: Weight of an imitation term in MAPPO's loss: on the rollout's samples from step
     #: ``imitation_after`` of an episode on where the Frontier planner run beside the
     #: policy (piloc.env.goal_hint) walks to a frontier, the cross-entropy of the policy
-    #: against that planner's move: the move the late-frontier fallback would make. The
-    #: policy then plays alone at evaluation. 0 turns it off; above 0 the training env
+    #: against that planner's move: the late-frontier fallback's move when the planner
+    #: chooses its goals at imitation_after (network.egocentric.plan_hint_fresh), a
+    #: goal held from earlier in the episode otherwise. The policy then plays alone at
+    #: evaluation. 0 turns it off; above 0 the training env
     #: plans the goal hint (piloc.env.build.make_env).
     imitation_weight: float = field(default=0.0, metadata=allowed(0.0))
     #: First episode step whose samples are imitated (late-frontier's ``after``).

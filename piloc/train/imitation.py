@@ -14,7 +14,12 @@ where a sample is labelled when its episode is at step
 policy (:class:`piloc.env.goal_hint.GoalHint`) walks that agent to a
 frontier; ``a_teacher`` is the planner's move. Agents whose map has no
 frontier left are not labelled, as the fallback hands them back to the
-policy. The label reads only the agent's own map and the claims of
+policy. The planner is the fallback's step for step only when it chooses
+its goals at ``imitation_after`` as the fallback does: with the model
+option ``plan_hint_fresh`` (``model=egocentric-lean-goal-fresh``) or with
+``imitation_after=0``. Otherwise it holds goals chosen earlier in the
+episode, from where the policy had walked the agent by then, and 6-30% of
+the late moves differ (``tests/test_goal_hint.py``). The label reads only the agent's own map and the claims of
 teammates in comm range, so the trained policy stays decentralised, and it
 needs no planner at evaluation.
 
