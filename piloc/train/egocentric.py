@@ -206,7 +206,7 @@ class EgocentricActorCritic(nn.Module):
         #: The first episode step whose goal hint the environment shows this actor (0: all).
         self.hint_from = int(ego.plan_hint_from) if self.hint_source == "frontier-goal" else 0
         #: Whether the goal hint's goals are chosen afresh when it is first shown (plan_hint_fresh).
-        self.hint_fresh = bool(ego.plan_hint_fresh) and self.hint_from > 0
+        self.hint_fresh = bool(ego.plan_hint_fresh)  # validate() has checked it comes with plan_hint_from
         #: Whether the actor also reads which kind of hint it has (plan_hint_flag).
         self.hint_flag = bool(ego.plan_hint_flag)
         hint_inputs = planning.N_MOVES if self.uses_hint else 0

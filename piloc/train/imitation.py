@@ -19,9 +19,9 @@ its goals at ``imitation_after`` as the fallback does: with the model
 option ``plan_hint_fresh`` (``model=egocentric-lean-goal-fresh``) or with
 ``imitation_after=0``. Otherwise it holds goals chosen earlier in the
 episode, from where the policy had walked the agent by then, and 6-30% of
-the late moves differ (``tests/test_goal_hint.py``). The label reads only the agent's own map and the claims of
-teammates in comm range, so the trained policy stays decentralised, and it
-needs no planner at evaluation.
+the late moves differ (``tests/test_goal_hint.py``). The label reads only
+the agent's own map and the claims of teammates in comm range, so the
+trained policy stays decentralised, and it needs no planner at evaluation.
 
 Dividing by all samples, not only the labelled ones, keeps the term's
 weight per labelled sample fixed while the share of late samples grows
