@@ -183,3 +183,58 @@ def test_imitation_without_a_teacher_env_or_with_another_trainer_is_refused(tmp_
     with pytest.raises(ConfigError, match="imitation_from_update"):
         train_config(load_config("piloc", ["train.imitation_weight=1", "train.imitation_from_update=-1"]))
     assert replace(tiny_config(), imitation_weight=0.0).validate().imitation_weight == 0.0
+
+
+def test_hint_weight_imitation_leaves_the_values_and_reaches_only_the_planner_hint_weight():
+    from test_goal_hint import SWITCH_NET, fresh_env
+
+    from piloc.train.egocentric import EgocentricActorCritic
+    from piloc.train.imitation import hint_weight_log_probs
+
+    env = fresh_env(WORLD, 3)
+    observation = env.reset(seed=2)
+    for _ in range(8):  # past SHOWN_FROM, so some agents are shown the planner's move
+        observation, *_ = env.step(env.goal_hint.moves)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, SWITCH_NET)
+    inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+    assert bool(inputs["hint_shown"].any())
+    logits = model.logits_of(inputs)
+    imitated = hint_weight_log_probs(model, inputs, logits)
+    torch.testing.assert_close(imitated, torch.log_softmax(logits, dim=-1))
+    labels = torch.where(inputs["hint_shown"][..., 0] > 0, inputs["hint"].argmax(-1), NO_LABEL)
+    loss, _ = imitation_loss(imitated, labels)
+    loss.backward()
+    moved = {name for name, p in model.named_parameters() if p.grad is not None and bool(p.grad.abs().sum() > 0)}
+    assert moved == {"actor.goal_hint_weight"}
+    assert float(model.actor.goal_hint_weight.grad) < 0, "the planner's move is the label: trust in it rises"
+
+
+def test_a_run_that_imitates_with_the_hint_weight_alone_trusts_the_planner_more(tmp_path):
+    from test_goal_hint import SHOWN_FROM, SWITCH_NET, fresh_env
+
+    net = replace(SWITCH_NET, egocentric=replace(SWITCH_NET.egocentric, plan_hint_fresh=True))
+    settings = dict(network=net, total_env_steps=4 * 8 * 8, curriculum=False, imitation_after=SHOWN_FROM)
+    train(tiny_config(**settings), WORLD, tmp_path / "ppo", env_factory=fresh_env)
+    train(tiny_config(**settings, imitation_weight=5.0, imitation_teaches="hint-weight"), WORLD,
+          tmp_path / "weight", env_factory=fresh_env)
+    plain = torch.load(tmp_path / "ppo" / "checkpoint.pt", weights_only=False)["model"]
+    taught = torch.load(tmp_path / "weight" / "checkpoint.pt", weights_only=False)["model"]
+    start = SWITCH_NET.egocentric.plan_hint_bias
+    rise, plain_rise = float(taught["actor.goal_hint_weight"]) - start, float(plain["actor.goal_hint_weight"]) - start
+    # Adam moves one scalar by about lr per optimiser step at most (8 updates x 2 epochs x
+    # 2 minibatches); the imitation term, five times PPO's loss, steers nearly all of it upwards.
+    largest = tiny_config().lr * 8 * 2 * 2
+    assert rise > 0.75 * largest and rise > plain_rise, (rise, plain_rise, largest)
+
+
+def test_hint_weight_imitation_needs_a_weight_and_a_flagged_hint():
+    with pytest.raises(ConfigError, match="imitation_teaches=hint-weight names what an imitation term trains"):
+        train_config(load_config("piloc", ["model=egocentric-lean-goal-fresh",
+                                           "train.imitation_teaches=hint-weight"]))
+    with pytest.raises(ConfigError, match="only model=egocentric with plan_hint_flag=true"):
+        train_config(load_config("piloc", ["train.imitation_weight=1", "train.imitation_teaches=hint-weight"]))
+    with pytest.raises(ConfigError, match="imitation_teaches"):
+        train_config(load_config("piloc", ["train.imitation_teaches=network"]))
+    taught = train_config(load_config("piloc", ["model=egocentric-lean-goal-fresh", "train.imitation_weight=1",
+                                                "train.imitation_teaches=hint-weight"]))
+    assert taught.imitation_teaches == "hint-weight"

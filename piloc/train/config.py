@@ -21,6 +21,8 @@ DEVICES = ("cpu", "cuda")
 #: The trainers ``train.algo`` chooses from (``configs/algo/``).
 ALGOS = ("mappo", "qmix", "masac")
 TARGET_UPDATES = ("polyak", "hard")
+#: What ``train.imitation_teaches`` lets the imitation term train.
+IMITATION_TEACHES = ("policy", "hint-weight")
 
 
 @dataclass
@@ -382,6 +384,13 @@ class TrainConfig:
     #: and the term then teaches only the late moves on top of it; the run stays one
     #: run from scratch, resumable and bit-identical like any other.
     imitation_from_update: int = field(default=0, metadata=allowed(0))
+    #: What the imitation term trains: "policy", the whole actor; or "hint-weight",
+    #: only the learned weight of the planner's hint in the logits (the actor's
+    #: ``goal_hint_weight``, network.egocentric.plan_hint_flag). With "hint-weight"
+    #: the network's own layers learn from MAPPO's loss alone, so the early play
+    #: is what PPO makes of it, and imitation only teaches how far to trust the
+    #: planner's move where it is shown.
+    imitation_teaches: str = field(default="policy", metadata=allowed(choices=IMITATION_TEACHES))
 
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
@@ -453,6 +462,17 @@ class TrainConfig:
         if self.imitation_from_update and not self.imitation_weight:
             raise ConfigError(f"train.imitation_from_update={self.imitation_from_update} starts an imitation term, "
                               "but train.imitation_weight is 0 (set a weight above 0, or imitation_from_update=0)")
+        if self.imitation_teaches == "hint-weight":
+            ego = self.network.egocentric
+            if not self.imitation_weight:
+                raise ConfigError("train.imitation_teaches=hint-weight names what an imitation term trains, but "
+                                  "train.imitation_weight is 0 (set a weight above 0, or imitation_teaches=policy)")
+            if self.network.model != "egocentric" or not (ego.plan_hint_flag and ego.plan_hint_bias):
+                raise ConfigError("train.imitation_teaches=hint-weight trains the learned weight of the planner's "
+                                  "hint, which only model=egocentric with plan_hint_flag=true and plan_hint_bias "
+                                  "above 0 has (for example model=egocentric-lean-goal-fresh); got "
+                                  f"model={self.network.model}, plan_hint_flag={ego.plan_hint_flag}, "
+                                  f"plan_hint_bias={ego.plan_hint_bias}")
         if self.algo != "mappo" and self.precision == "bfloat16":
             raise ConfigError(f"train.precision=bfloat16 is for algo=mappo; algo={self.algo} trains in float32 "
                               "(use precision auto or float32)")

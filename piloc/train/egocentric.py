@@ -292,6 +292,17 @@ class EgocentricActorCritic(nn.Module):
         logits = self.actor(*self._actor_inputs(inputs)).reshape(e, u, N_ACTIONS).float()
         return feat.apply_mask(logits, inputs["mask"]) if self.cfg.action_mask else logits
 
+    def planner_hint_logits(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The planner's hint term of the logits: ``goal_hint_weight * hint`` where it is shown, else 0.
+
+        float32 [E, U, 4]; :meth:`logits_of` includes it. Only an actor with
+        ``plan_hint_flag`` and ``plan_hint_bias`` has it (train.imitation_teaches=hint-weight).
+        """
+        if not (self.hint_flag and isinstance(self.actor, HintBiasedNet)):
+            raise ValueError("planner_hint_logits needs an actor with a learned planner-hint weight "
+                             "(plan_hint_flag=true and plan_hint_bias above 0)")
+        return self.actor.goal_hint_weight * inputs["hint_shown"].float() * inputs["hint"].float()
+
     def _actor_inputs(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
         """What the actor's network (and a "local" critic's) takes: the flattened views, then its scalars.
 

@@ -61,6 +61,26 @@ def teacher_labels(env, after: int) -> torch.Tensor:
     return torch.where(labelled, hint.moves, NO_LABEL)
 
 
+def hint_weight_log_probs(model, inputs: dict[str, torch.Tensor], logits: torch.Tensor) -> torch.Tensor:
+    """Log-probabilities equal to ``log_softmax(logits)`` whose gradient reaches only the planner-hint weight.
+
+    ``train.imitation_teaches=hint-weight``: the imitation term then moves one
+    scalar, the actor's ``goal_hint_weight``, and the network's layers learn
+    from MAPPO's loss alone. The values are unchanged; the gradient is that of
+    ``logits.detach() + term - term.detach()`` with ``term`` the planner's hint
+    term of the logits (:meth:`~piloc.train.egocentric.EgocentricActorCritic.planner_hint_logits`).
+
+    Args:
+        model: an egocentric actor-critic with ``plan_hint_flag``.
+        inputs: the minibatch's prepared inputs, [K, U, ...].
+        logits: float32 [K, U, 4], ``model.logits_of(inputs)``.
+    Returns:
+        float32 [K, U, 4].
+    """
+    term = model.planner_hint_logits(inputs)
+    return torch.log_softmax(logits.float().detach() + (term - term.detach()), dim=-1)
+
+
 def imitation_loss(log_probs: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
     """The imitation term (before its weight) and what to log about it.
 

@@ -66,7 +66,7 @@ from piloc.train.config import TrainConfig
 from piloc.train.device import exact_float32, moved, on_cpu, torch_device
 from piloc.train.egocentric import critic_scalars
 from piloc.train.failure_replay import FailureReplay
-from piloc.train.imitation import imitation_loss, teacher_labels
+from piloc.train.imitation import hint_weight_log_probs, imitation_loss, teacher_labels
 from piloc.train.loop import (
     last_good_checkpoint,
     progress_bar,
@@ -629,6 +629,11 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
     ], eps=cfg.adam_eps)
     value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
+    # The actor's gradient clipping: with imitation_teaches=hint-weight the imitation
+    # term's gradient on the planner-hint weight would otherwise count in the norm and
+    # shrink PPO's step on every other layer; that one scalar is left unclipped.
+    clipped_actor = [parameter for name, parameter in model.actor.named_parameters()
+                     if not (cfg.imitation_teaches == "hint-weight" and name == "goal_hint_weight")]
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
@@ -813,7 +818,9 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                                         flat_targets[batch], cfg.value_clip)
                     loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
                     if imitating_now:
-                        imitation, imitation_stats = imitation_loss(log_probs, flat_labels[batch])
+                        imitated = log_probs if cfg.imitation_teaches == "policy" else \
+                            hint_weight_log_probs(model, inputs, logits)
+                        imitation, imitation_stats = imitation_loss(imitated, flat_labels[batch])
                         loss = loss + cfg.imitation_weight * imitation
                         for key, value in imitation_stats.items():
                             if not math.isnan(value):  # a minibatch with no late samples says nothing
@@ -822,7 +829,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                                                                   "entropy": entropy}, last_good)
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
-                    norm_actor = clip_grad_norm(model.actor.parameters(), cfg.max_grad_norm)
+                    norm_actor = clip_grad_norm(clipped_actor, cfg.max_grad_norm)
                     norm_critic = clip_grad_norm(model.critic.parameters(), cfg.max_grad_norm)
                     _check_finite(update, f"epoch {epoch + 1} gradients",
                                   {"grad_norm_actor": norm_actor, "grad_norm_critic": norm_critic}, last_good)
