@@ -108,6 +108,11 @@ class EgocentricModelConfig:
     #: weight. The network can then tell the episode's planner part from its own
     #: part and follow each as much as it pays (model=egocentric-lean-goal-switch).
     plan_hint_flag: bool = False
+    #: With plan_hint_flag: the samples shown the planner's move get their own
+    #: output layer, reading the network's features through a stop-gradient, so
+    #: what trains the late play (train.imitation_weight) never reaches the layers
+    #: of the early play (model=egocentric-lean-goal-head).
+    plan_hint_late_head: bool = False
     #: Add a frontier channel to each of the actor's views: 1 on the local view's
     #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's
     #: blocks holding such a cell (piloc.train.view_kernels). The coarse view's means
@@ -132,6 +137,10 @@ class EgocentricModelConfig:
                               f"hint, so it needs plan_hint_from above 0 (got {self.plan_hint_from}) and a "
                               f"plan_hint_bias above 0 (got {self.plan_hint_bias}); "
                               "model=egocentric-lean-goal-switch sets all three")
+        if self.plan_hint_late_head and not self.plan_hint_flag:
+            raise ConfigError("train.network.egocentric.plan_hint_late_head=true gives the samples shown the planner's "
+                              "move their own output layer, so it needs plan_hint_flag=true "
+                              "(model=egocentric-lean-goal-head sets both)")
         if self.plan_hint_bias and not self.plan_hint:
             raise ConfigError(f"train.network.egocentric.plan_hint_bias={self.plan_hint_bias} adds the plan hint to "
                               "the logits, so it needs plan_hint=true (model=egocentric-hint-bias sets both)")
@@ -391,6 +400,11 @@ class TrainConfig:
     #: is what PPO makes of it, and imitation only teaches how far to trust the
     #: planner's move where it is shown.
     imitation_teaches: str = field(default="policy", metadata=allowed(choices=IMITATION_TEACHES))
+    #: Leave the imitated samples out of PPO's policy loss and entropy bonus: the
+    #: late play then learns from the imitation term alone, the early play from PPO
+    #: alone (the value loss still reads every sample). With
+    #: network.egocentric.plan_hint_late_head each part also has its own output layer.
+    imitation_replaces_ppo: bool = False
 
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
@@ -462,6 +476,9 @@ class TrainConfig:
         if self.imitation_from_update and not self.imitation_weight:
             raise ConfigError(f"train.imitation_from_update={self.imitation_from_update} starts an imitation term, "
                               "but train.imitation_weight is 0 (set a weight above 0, or imitation_from_update=0)")
+        if self.imitation_replaces_ppo and not self.imitation_weight:
+            raise ConfigError("train.imitation_replaces_ppo=true leaves the imitated samples out of PPO's loss, but "
+                              "train.imitation_weight is 0, so none is imitated (set a weight above 0)")
         if self.imitation_teaches == "hint-weight":
             ego = self.network.egocentric
             if not self.imitation_weight:

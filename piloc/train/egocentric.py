@@ -133,16 +133,20 @@ class EgoNet(nn.Module):
         self.hidden = _init(nn.Linear(2 * cfg.features + scalars, cfg.hidden))
         self.out = _init(nn.Linear(cfg.hidden, out), out_gain)
 
-    def forward(self, local: torch.Tensor, coarse: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
+    def features(self, local: torch.Tensor, coarse: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
+        """The hidden layer's output, float32 [K, hidden] (the output layer's input)."""
         parts = [self.local(local), self.coarse(coarse)]
         if scalars is not None:
             parts.append(scalars.to(parts[0].dtype))
-        hidden = self.hidden(torch.cat(parts, dim=1)).relu_()
+        return self.hidden(torch.cat(parts, dim=1)).relu_().float()
+
+    def forward(self, local: torch.Tensor, coarse: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
+        hidden = self.features(local, coarse, scalars)
         # The output layer runs in float32 even under bfloat16 autocast: PPO's
         # probability ratios compare logits of two passes, and bfloat16 logits
         # would add rounding noise of a few percent to every ratio.
         with torch.autocast(hidden.device.type, enabled=False):
-            return self.out(hidden.float())
+            return self.out(hidden)
 
 
 class HintBiasedNet(EgoNet):
@@ -156,6 +160,11 @@ class HintBiasedNet(EgoNet):
     ``shown`` (1 where the hint is the planner's move, 0 where it is the
     own-map hint), and the planner's hint is weighed with a second learned
     scalar, ``goal_hint_weight``, which starts where ``hint_weight`` does.
+
+    With ``plan_hint_late_head`` the samples shown the planner's move also
+    get their own output layer, ``out_late``, which reads the hidden layer
+    through a stop-gradient: whatever trains it (the imitation term) moves
+    only it and ``goal_hint_weight``, never the layers the early play uses.
     """
 
     def __init__(self, local_channels: int, coarse_channels: int, cfg: EgocentricModelConfig):
@@ -164,15 +173,23 @@ class HintBiasedNet(EgoNet):
         self.hint_weight = nn.Parameter(torch.tensor(float(cfg.plan_hint_bias)))
         if self.flagged:
             self.goal_hint_weight = nn.Parameter(torch.tensor(float(cfg.plan_hint_bias)))
+        self.late_head = bool(cfg.plan_hint_late_head)
+        if self.late_head:
+            self.out_late = _init(nn.Linear(cfg.hidden, N_ACTIONS), 0.01)
 
     def forward(self, local: torch.Tensor, coarse: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
         hint = scalars[:, :planning.N_MOVES].float()
-        if self.flagged:
-            shown = scalars[:, planning.N_MOVES:].float()                                # [K, 1]
+        if not self.flagged:
+            return super().forward(local, coarse, scalars) + self.hint_weight * hint
+        shown = scalars[:, planning.N_MOVES:].float()                                    # [K, 1]
+        if not self.late_head:
             weight = self.hint_weight * (1.0 - shown) + self.goal_hint_weight * shown
-        else:
-            weight = self.hint_weight
-        return super().forward(local, coarse, scalars) + weight * hint
+            return super().forward(local, coarse, scalars) + weight * hint
+        hidden = self.features(local, coarse, scalars)
+        with torch.autocast(hidden.device.type, enabled=False):  # float32 logits, as in EgoNet.forward
+            early = self.out(hidden) + self.hint_weight * hint
+            late = self.out_late(hidden.detach()) + self.goal_hint_weight * hint
+        return torch.where(shown > 0, late, early)
 
 
 def _flat(x: torch.Tensor) -> torch.Tensor:

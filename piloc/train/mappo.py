@@ -66,7 +66,7 @@ from piloc.train.config import TrainConfig
 from piloc.train.device import exact_float32, moved, on_cpu, torch_device
 from piloc.train.egocentric import critic_scalars
 from piloc.train.failure_replay import FailureReplay
-from piloc.train.imitation import hint_weight_log_probs, imitation_loss, teacher_labels
+from piloc.train.imitation import NO_LABEL, hint_weight_log_probs, imitation_loss, teacher_labels
 from piloc.train.loop import (
     last_good_checkpoint,
     progress_bar,
@@ -245,11 +245,22 @@ def compute_gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor
 
 # ============================================================ losses (eq. 16, 17)
 def policy_loss(new_logprob: torch.Tensor, old_logprob: torch.Tensor, advantages: torch.Tensor,
-                clip: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Clipped surrogate (eq. 16), negated for minimisation; returns (loss, ratio)."""
+                clip: float, kept: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Clipped surrogate (eq. 16), negated for minimisation; returns (loss, ratio).
+
+    ``kept`` (bool, the samples' shape) averages over those samples only
+    (train.imitation_replaces_ppo); None averages over all.
+    """
     ratio = torch.exp(new_logprob - old_logprob)
     surrogate = torch.minimum(ratio * advantages, ratio.clamp(1.0 - clip, 1.0 + clip) * advantages)
-    return -surrogate.mean(), ratio
+    return -_mean_over(surrogate, kept), ratio
+
+
+def _mean_over(values: torch.Tensor, kept: torch.Tensor | None) -> torch.Tensor:
+    """The mean of ``values`` over the ``kept`` entries (all when None; 0 when none is kept)."""
+    if kept is None:
+        return values.mean()
+    return torch.where(kept, values, torch.zeros_like(values)).sum() / kept.sum().clamp(min=1)
 
 
 def value_loss(new_value: torch.Tensor, old_value: torch.Tensor, target: torch.Tensor,
@@ -812,8 +823,12 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     # are never the taken action, so they never enter the ratio.
                     log_probs = F.log_softmax(logits.float(), dim=-1)
                     new_logprob = log_probs.gather(-1, flat_actions[batch].unsqueeze(-1)).squeeze(-1)
-                    entropy = -(log_probs.exp() * log_probs).sum(-1).mean()
-                    pg_loss, ratio = policy_loss(new_logprob, flat_logprobs[batch], flat_advantages[batch], cfg.clip)
+                    # train.imitation_replaces_ppo: the imitated samples learn from the imitation term alone.
+                    ppo_samples = flat_labels[batch] == NO_LABEL if imitating_now and cfg.imitation_replaces_ppo \
+                        else None
+                    entropy = _mean_over(-(log_probs.exp() * log_probs).sum(-1), ppo_samples)
+                    pg_loss, ratio = policy_loss(new_logprob, flat_logprobs[batch], flat_advantages[batch], cfg.clip,
+                                                 ppo_samples)
                     v_loss = value_loss(new_values.float(), flat_old_values[batch],
                                         flat_targets[batch], cfg.value_clip)
                     loss = pg_loss - cfg.entropy_coef * entropy + cfg.value_coef * v_loss
