@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 from omegaconf import OmegaConf
 
 from piloc.env.batched import OBSERVATION_KEYS
@@ -254,6 +255,24 @@ def policy_loss(new_logprob: torch.Tensor, old_logprob: torch.Tensor, advantages
     ratio = torch.exp(new_logprob - old_logprob)
     surrogate = torch.minimum(ratio * advantages, ratio.clamp(1.0 - clip, 1.0 + clip) * advantages)
     return -_mean_over(surrogate, kept), ratio
+
+
+def actor_clip_groups(model: nn.Module, cfg: TrainConfig) -> tuple[list[nn.Parameter], list[nn.Parameter]]:
+    """The actor's parameters clipped to ``max_grad_norm`` together, and a second group clipped on its own.
+
+    One norm over a layer trained by another loss would let that loss shrink
+    PPO's step on every other layer. So the late head
+    (``plan_hint_late_head``: ``out_late`` and ``goal_hint_weight``) is clipped
+    on its own, and with ``imitation_teaches=hint-weight`` the planner-hint
+    weight is left unclipped (it is one scalar).
+    """
+    named = dict(model.actor.named_parameters())
+    if getattr(model.actor, "late_head", False):
+        late = {"out_late.weight", "out_late.bias", "goal_hint_weight"}
+        return [p for name, p in named.items() if name not in late], [named[name] for name in sorted(late)]
+    if cfg.imitation_teaches == "hint-weight":
+        return [p for name, p in named.items() if name != "goal_hint_weight"], []
+    return list(named.values()), []
 
 
 def _mean_over(values: torch.Tensor, kept: torch.Tensor | None) -> torch.Tensor:
@@ -640,11 +659,7 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
         {"params": model.critic.parameters(), "lr": cfg.critic_lr},
     ], eps=cfg.adam_eps)
     value_norm = ValueNorm(cfg.value_norm_beta, cfg.value_norm)
-    # The actor's gradient clipping: with imitation_teaches=hint-weight the imitation
-    # term's gradient on the planner-hint weight would otherwise count in the norm and
-    # shrink PPO's step on every other layer; that one scalar is left unclipped.
-    clipped_actor = [parameter for name, parameter in model.actor.named_parameters()
-                     if not (cfg.imitation_teaches == "hint-weight" and name == "goal_hint_weight")]
+    clipped_actor, clipped_late = actor_clip_groups(model, cfg)
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
@@ -845,6 +860,8 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
                     norm_actor = clip_grad_norm(clipped_actor, cfg.max_grad_norm)
+                    if clipped_late:
+                        clip_grad_norm(clipped_late, cfg.max_grad_norm)
                     norm_critic = clip_grad_norm(model.critic.parameters(), cfg.max_grad_norm)
                     _check_finite(update, f"epoch {epoch + 1} gradients",
                                   {"grad_norm_actor": norm_actor, "grad_norm_critic": norm_critic}, last_good)
