@@ -51,8 +51,8 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch import nn
 from omegaconf import OmegaConf
+from torch import nn
 
 from piloc.env.batched import OBSERVATION_KEYS
 from piloc.sim.config import WorldConfig
