@@ -11,6 +11,7 @@ from test_train import tiny_config
 from piloc.config import ConfigError, load_config, train_config
 from piloc.env.action_mask import action_mask, agent_cells
 from piloc.env.build import make_env
+from piloc.train import features as feat
 from piloc.train.features import MASKED_LOGIT
 from piloc.train.imitation import NO_LABEL, imitation_loss, teacher_labels
 from piloc.train.mappo import train
@@ -238,3 +239,115 @@ def test_hint_weight_imitation_needs_a_weight_and_a_flagged_hint():
     taught = train_config(load_config("piloc", ["model=egocentric-lean-goal-fresh", "train.imitation_weight=1",
                                                 "train.imitation_teaches=hint-weight"]))
     assert taught.imitation_teaches == "hint-weight"
+
+
+def shown_inputs(net, seed=2):
+    """A model of ``net`` and its inputs for a small batch past SHOWN_FROM, some agents shown the planner's move."""
+    from test_goal_hint import fresh_env
+
+    from piloc.train.egocentric import EgocentricActorCritic
+
+    env = fresh_env(WORLD, 3)
+    observation = env.reset(seed=seed)
+    for _ in range(8):
+        observation, *_ = env.step(env.goal_hint.moves)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, net)
+    inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+    shown = inputs["hint_shown"][..., 0] > 0                                             # [E, U]
+    assert bool(shown.any()) and bool((~shown).any())
+    return model, inputs, shown
+
+
+def head_net():
+    from test_goal_hint import SWITCH_NET
+
+    return replace(SWITCH_NET, egocentric=replace(SWITCH_NET.egocentric, plan_hint_fresh=True,
+                                                  plan_hint_late_head=True))
+
+
+LATE_HEAD = {"actor.out_late.weight", "actor.out_late.bias", "actor.goal_hint_weight"}
+
+
+def test_a_late_head_plays_the_shown_samples_and_its_gradient_stops_at_the_features():
+    model, inputs, shown = shown_inputs(head_net())
+    with torch.no_grad():
+        model.actor.out_late.bias.copy_(torch.tensor([0.3, -0.2, 0.1, 0.5]))  # tell the two heads apart
+    logits = model.logits_of(inputs)
+    actor, hint = model.actor, inputs["hint"]
+    hidden = actor.features(*model._actor_inputs(inputs)).reshape(*hint.shape[:2], -1)
+    early = feat.apply_mask(actor.out(hidden) + actor.hint_weight * hint, inputs["mask"])
+    late = feat.apply_mask(actor.out_late(hidden) + actor.goal_hint_weight * hint, inputs["mask"])
+    torch.testing.assert_close(logits[shown], late[shown])
+    torch.testing.assert_close(logits[~shown], early[~shown])
+
+    def moved_by(samples):
+        model.zero_grad(set_to_none=True)
+        (-torch.log_softmax(model.logits_of(inputs), -1)[samples][..., 0]).sum().backward()
+        return {name for name, p in model.named_parameters() if p.grad is not None and bool(p.grad.abs().sum() > 0)}
+
+    assert moved_by(shown) == LATE_HEAD, "the late samples' loss moves the late head alone"
+    assert not moved_by(~shown) & LATE_HEAD, "the early samples' loss never reaches the late head"
+
+
+def test_policy_loss_averages_over_the_kept_samples_only():
+    from piloc.train.mappo import policy_loss
+
+    new, old = torch.log(torch.tensor([0.5, 0.2, 0.9])), torch.log(torch.tensor([0.4, 0.4, 0.9]))
+    advantages, kept = torch.tensor([1.0, -2.0, 3.0]), torch.tensor([True, False, True])
+    loss, ratio = policy_loss(new, old, advantages, 0.2, kept)
+    surrogate = torch.minimum(ratio * advantages, ratio.clamp(0.8, 1.2) * advantages)
+    torch.testing.assert_close(loss, -(surrogate[0] + surrogate[2]) / 2)
+    torch.testing.assert_close(policy_loss(new, old, advantages, 0.2)[0], -surrogate.mean())
+    assert float(policy_loss(new, old, advantages, 0.2, torch.zeros(3, dtype=torch.bool))[0]) == 0.0
+
+
+def test_with_a_late_head_and_imitation_replacing_ppo_the_term_never_moves_the_early_plays_weights(tmp_path):
+    from test_goal_hint import SHOWN_FROM, fresh_env
+
+    # Two first updates from the same start and rollout, the imitation term's weight
+    # 1 and 0.01: every weight but the late head's must come out bit-identical
+    # (gradient, clipping and Adam step alike), and the late head's must not.
+    settings = dict(network=head_net(), total_env_steps=4 * 8 * 1, curriculum=False, imitation_after=SHOWN_FROM,
+                    imitation_replaces_ppo=True)
+    after = {}
+    for weight in (1.0, 0.01):
+        train(tiny_config(**settings, imitation_weight=weight), WORLD, tmp_path / str(weight), env_factory=fresh_env)
+        after[weight] = torch.load(tmp_path / str(weight) / "checkpoint.pt", weights_only=False)["model"]
+    with open(tmp_path / "1.0" / "metrics.csv") as handle:
+        assert float(next(iter(__import__("csv").DictReader(handle)))["imitation_share"]) > 0
+    for name, weights in after[1.0].items():
+        same = torch.equal(weights, after[0.01][name])
+        assert same != (name in LATE_HEAD), name
+
+
+def test_a_late_head_needs_the_flag_and_imitation_replacing_ppo_needs_a_term():
+    from piloc.train.config import EgocentricModelConfig
+
+    with pytest.raises(ConfigError, match="plan_hint_late_head=true gives the samples shown"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal", plan_hint_bias=2.0,
+                              plan_hint_from=6, plan_hint_late_head=True).validate()
+    with pytest.raises(ConfigError, match="imitation_replaces_ppo=true leaves the imitated samples out"):
+        train_config(load_config("piloc", ["model=egocentric-lean-goal-head", "train.imitation_replaces_ppo=true"]))
+    head = train_config(load_config("piloc", ["model=egocentric-lean-goal-head", "train.imitation_weight=1",
+                                              "train.imitation_replaces_ppo=true"]))
+    assert head.network.egocentric.plan_hint_late_head and head.network.egocentric.plan_hint_fresh
+
+
+def test_a_late_head_run_resumes_bit_identically_and_its_file_plays(tmp_path):
+    from test_goal_hint import SHOWN_FROM, fresh_env
+
+    from piloc.eval.policies import CheckpointPolicy, env_options
+
+    config = tiny_config(network=head_net(), imitation_weight=1.0, imitation_after=SHOWN_FROM,
+                         imitation_replaces_ppo=True, curriculum=False, total_env_steps=4 * 8 * 5)
+    straight, resumed = straight_and_resumed(config, tmp_path, fresh_env)
+    for name, weights in straight["model"].items():
+        assert torch.equal(weights, resumed["model"][name]), name
+    played = CheckpointPolicy(str(next(tmp_path.rglob("policy.pt"))), seed=0)
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True}
+    env = fresh_env(WORLD, 2)
+    observation = env.reset(seed=1)
+    for _ in range(2 * SHOWN_FROM):
+        actions = played.act(observation, env)
+        assert actions.shape == (2, WORLD.n_agents) and bool(((actions >= 0) & (actions < 4)).all())
+        observation, *_ = env.step(actions)
