@@ -1,5 +1,6 @@
 """Imitation of late Frontier (``train.imitation_weight``, piloc.train.imitation): labels, loss, training."""
 
+import csv
 import math
 from dataclasses import replace
 
@@ -131,8 +132,6 @@ def test_a_run_that_imitates_resumes_bit_identically(tmp_path):
 
 
 def test_the_imitation_term_logs_its_loss_share_and_agreement(tmp_path):
-    import csv
-
     train(tiny_config(imitation_weight=1.0, imitation_after=0, curriculum=False), WORLD, tmp_path / "run",
           env_factory=teacher_env)
     with open(tmp_path / "run" / "metrics.csv") as handle:
@@ -143,8 +142,6 @@ def test_the_imitation_term_logs_its_loss_share_and_agreement(tmp_path):
 
 
 def test_the_term_starts_at_its_update_and_the_updates_before_are_plain_mappo(tmp_path):
-    import csv
-
     settings = dict(total_env_steps=4 * 8 * 6, curriculum=False, imitation_after=0)
     train(tiny_config(**settings), WORLD, tmp_path / "ppo", env_factory=teacher_env)
     train(tiny_config(**settings, imitation_weight=1.0, imitation_from_update=4), WORLD, tmp_path / "late",
@@ -186,19 +183,29 @@ def test_imitation_without_a_teacher_env_or_with_another_trainer_is_refused(tmp_
     assert replace(tiny_config(), imitation_weight=0.0).validate().imitation_weight == 0.0
 
 
-def test_hint_weight_imitation_leaves_the_values_and_reaches_only_the_planner_hint_weight():
-    from test_goal_hint import SWITCH_NET, fresh_env
+def shown_inputs(net, seed=2):
+    """A model of ``net`` and its inputs for a small batch past SHOWN_FROM, some agents shown the planner's move."""
+    from test_goal_hint import fresh_env
 
     from piloc.train.egocentric import EgocentricActorCritic
-    from piloc.train.imitation import hint_weight_log_probs
 
     env = fresh_env(WORLD, 3)
-    observation = env.reset(seed=2)
-    for _ in range(8):  # past SHOWN_FROM, so some agents are shown the planner's move
+    observation = env.reset(seed=seed)
+    for _ in range(8):
         observation, *_ = env.step(env.goal_hint.moves)
-    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, SWITCH_NET)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, net)
     inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
-    assert bool(inputs["hint_shown"].any())
+    shown = inputs["hint_shown"][..., 0] > 0                                             # [E, U]
+    assert bool(shown.any()) and bool((~shown).any())
+    return model, inputs, shown
+
+
+def test_hint_weight_imitation_leaves_the_values_and_reaches_only_the_planner_hint_weight():
+    from test_goal_hint import SWITCH_NET
+
+    from piloc.train.imitation import hint_weight_log_probs
+
+    model, inputs, _ = shown_inputs(SWITCH_NET)
     logits = model.logits_of(inputs)
     imitated = hint_weight_log_probs(model, inputs, logits)
     torch.testing.assert_close(imitated, torch.log_softmax(logits, dim=-1))
@@ -239,23 +246,6 @@ def test_hint_weight_imitation_needs_a_weight_and_a_flagged_hint():
     taught = train_config(load_config("piloc", ["model=egocentric-lean-goal-fresh", "train.imitation_weight=1",
                                                 "train.imitation_teaches=hint-weight"]))
     assert taught.imitation_teaches == "hint-weight"
-
-
-def shown_inputs(net, seed=2):
-    """A model of ``net`` and its inputs for a small batch past SHOWN_FROM, some agents shown the planner's move."""
-    from test_goal_hint import fresh_env
-
-    from piloc.train.egocentric import EgocentricActorCritic
-
-    env = fresh_env(WORLD, 3)
-    observation = env.reset(seed=seed)
-    for _ in range(8):
-        observation, *_ = env.step(env.goal_hint.moves)
-    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, net)
-    inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
-    shown = inputs["hint_shown"][..., 0] > 0                                             # [E, U]
-    assert bool(shown.any()) and bool((~shown).any())
-    return model, inputs, shown
 
 
 def head_net():
@@ -314,7 +304,7 @@ def test_with_a_late_head_and_imitation_replacing_ppo_the_term_never_moves_the_e
         train(tiny_config(**settings, imitation_weight=weight), WORLD, tmp_path / str(weight), env_factory=fresh_env)
         after[weight] = torch.load(tmp_path / str(weight) / "checkpoint.pt", weights_only=False)["model"]
     with open(tmp_path / "1.0" / "metrics.csv") as handle:
-        assert float(next(iter(__import__("csv").DictReader(handle)))["imitation_share"]) > 0
+        assert float(next(csv.DictReader(handle))["imitation_share"]) > 0
     for name, weights in after[1.0].items():
         same = torch.equal(weights, after[0.01][name])
         assert same != (name in LATE_HEAD), name

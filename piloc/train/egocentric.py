@@ -191,6 +191,10 @@ class HintBiasedNet(EgoNet):
             late = self.out_late(hidden.detach()) + self.goal_hint_weight * hint
         return torch.where(shown > 0, late, early)
 
+    def late_head_parameters(self) -> list[nn.Parameter]:
+        """What only the late samples train with ``plan_hint_late_head``: ``out_late`` and ``goal_hint_weight``."""
+        return [*self.out_late.parameters(), self.goal_hint_weight] if self.late_head else []
+
 
 def _flat(x: torch.Tensor) -> torch.Tensor:
     """[E, U, ...] -> [E*U, ...] (a view)."""

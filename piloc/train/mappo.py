@@ -266,13 +266,14 @@ def actor_clip_groups(model: nn.Module, cfg: TrainConfig) -> tuple[list[nn.Param
     on its own, and with ``imitation_teaches=hint-weight`` the planner-hint
     weight is left unclipped (it is one scalar).
     """
-    named = dict(model.actor.named_parameters())
-    if getattr(model.actor, "late_head", False):
-        late = {"out_late.weight", "out_late.bias", "goal_hint_weight"}
-        return [p for name, p in named.items() if name not in late], [named[name] for name in sorted(late)]
+    actor = model.actor
+    late = actor.late_head_parameters() if hasattr(actor, "late_head_parameters") else []
+    if late:
+        late_ids = {id(parameter) for parameter in late}
+        return [p for p in actor.parameters() if id(p) not in late_ids], late
     if cfg.imitation_teaches == "hint-weight":
-        return [p for name, p in named.items() if name != "goal_hint_weight"], []
-    return list(named.values()), []
+        return [p for p in actor.parameters() if p is not actor.goal_hint_weight], []
+    return list(actor.parameters()), []
 
 
 def _mean_over(values: torch.Tensor, kept: torch.Tensor | None) -> torch.Tensor:
