@@ -93,6 +93,13 @@ class AveragedPolicy:
             raise ValueError("some files plan the goal hint's goals afresh when it is first shown (plan_hint_fresh) "
                              "and some hold them from the start; one environment can plan it one way only")
         self.goal_hint_fresh = fresh.pop() if fresh else False
+        frontier_only = {bool(getattr(model, "hint_frontier_only", False)) for model in self.models
+                         if getattr(model, "hint_source", None) == "frontier-goal"}
+        if len(frontier_only) > 1:
+            raise ValueError("some files show the goal hint only where its goal is a frontier "
+                             "(plan_hint_frontier_only) and some wherever it has a goal; one environment can show "
+                             "it one way only")
+        self.goal_hint_frontier_only = frontier_only.pop() if frontier_only else False
         self.name = "averaged" if len(paths) > 1 else str(paths[0])
 
     def reset(self, env, mask: torch.Tensor) -> None:

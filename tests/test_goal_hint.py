@@ -307,10 +307,11 @@ def test_a_late_hint_model_reads_the_own_map_hint_until_the_goal_hint_is_shown()
     assert torch.equal(always.prepare(observation["grid"], observation["pheromone"], goal_hint=hidden)["hint"], hidden)
 
 
-def fresh_env(world, batch_size, fresh=True, shown_from=SHOWN_FROM, autoreset=True):
+def fresh_env(world, batch_size, fresh=True, shown_from=SHOWN_FROM, autoreset=True, frontier_only=False):
     config = load_config("piloc", ["model=egocentric-lean-goal-late",
                                    f"train.network.egocentric.plan_hint_from={shown_from}",
-                                   f"train.network.egocentric.plan_hint_fresh={str(fresh).lower()}"])
+                                   f"train.network.egocentric.plan_hint_fresh={str(fresh).lower()}",
+                                   f"train.network.egocentric.plan_hint_frontier_only={str(frontier_only).lower()}"])
     return make_env(config, batch_size, world=world, maps=MAPS, autoreset=autoreset)
 
 
@@ -350,6 +351,63 @@ def test_a_fresh_goal_hint_is_the_late_frontier_fallbacks_move_step_for_step():
     assert late_moves_beside_the_fallback(fresh=False, seed=6)[1] > 0
 
 
+def test_a_frontier_only_hint_is_shown_exactly_to_the_agents_the_late_frontier_fallback_takes_over():
+    """On real 60x60 dungeon maps, where late in long episodes agents run out of frontiers (the small
+    world's team finds its targets before that), as the evaluator plays them: all from step 0, no auto-reset."""
+    from piloc_plugins.fallback import LateFrontierPlanner
+
+    late = [f"train.network.egocentric.plan_hint_from={SHOWN_FROM}"]
+    hinted = make_env(load_config("piloc", ["model=egocentric-lean-frontier-head", *late]), 16, autoreset=False)
+    plain = make_env(load_config("piloc"), 16, autoreset=False)
+    assert hinted.goal_hint.frontier_only and hinted.goal_hint.fresh
+    observation = hinted.reset(seed=5)
+    plain.reset(seed=5)
+    fallback = LateFrontierPlanner(plain.sim, after=SHOWN_FROM)
+    fallback.reset(torch.ones(16, dtype=torch.uint8))
+    draws = torch.Generator().manual_seed(5)
+    shown_steps = stale_goal_steps = 0
+    for t in range(hinted.sim.config.max_steps):
+        actions = fallback.override(torch.randint(0, 4, (16, 2), generator=draws, dtype=torch.int32))
+        taken = fallback.active()
+        shown = observation["goal_hint"].sum(-1) > 0                                     # [B, U]
+        assert torch.equal(shown, taken), "shown where, and only where, the fallback walks an agent to a frontier"
+        assert torch.equal(observation["goal_hint"].argmax(-1)[shown], actions[shown].to(torch.int64))
+        # Late agents of running episodes whose planner walks to a stale cell: the any-goal hint shows them its move.
+        running_late = (hinted.sim.step_count == t)[:, None] & (t >= SHOWN_FROM)
+        stale_goal_steps += int((running_late & (hinted.goal_hint.planner.goals()[..., 0] >= 0) & ~shown).sum())
+        shown_steps += int((running_late & shown).sum())
+        observation, *_ = hinted.step(actions)
+        plain.step(actions)
+        assert torch.equal(plain.sim.step_count, hinted.sim.step_count)
+    assert shown_steps > 1000 and stale_goal_steps >= 10, (shown_steps, stale_goal_steps)
+
+
+def test_a_frontier_only_hint_needs_a_step_to_be_shown_from_and_policy_files_record_it(tmp_path):
+    with pytest.raises(ConfigError, match="plan_hint_frontier_only=true shows the planner's move late"):
+        EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal",
+                              plan_hint_frontier_only=True).validate()
+    from piloc.env.goal_hint import GoalHint
+
+    with pytest.raises(ValueError, match="frontier-only goal hint .* needs shown_from above 0"):
+        GoalHint(goal_env(WORLD, 2).sim, shown_from=0, frontier_only=True)
+    shipped = train_config(load_config("piloc", ["model=egocentric-lean-frontier-head"])).network.egocentric
+    assert shipped.plan_hint_frontier_only and shipped.plan_hint_late_head and shipped.plan_hint_from == 75
+    net = replace(GOAL_NET, egocentric=replace(GOAL_NET.egocentric, plan_hint_from=SHOWN_FROM, plan_hint_fresh=True,
+                                               plan_hint_frontier_only=True))
+    train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path / "frontier-only",
+          env_factory=lambda world, batch_size: fresh_env(world, batch_size, frontier_only=True))
+    played = CheckpointPolicy(str(tmp_path / "frontier-only" / "policy.pt"), seed=0)
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True,
+                                   "goal_hint_frontier_only": True}
+    config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
+    assert make_env(config, 2, world=WORLD, maps=MAPS, **env_options(played)).goal_hint.frontier_only
+    from types import SimpleNamespace
+    any_goal = SimpleNamespace(reads_goal_hint=True, goal_hint_from=SHOWN_FROM, goal_hint_fresh=True,
+                               goal_hint_frontier_only=False)
+    with pytest.raises(ValueError, match="shown only where its goal is a frontier .* play them separately"):
+        env_options(played, any_goal)
+
+
 def test_a_fresh_hint_needs_a_step_to_be_shown_from_and_policy_files_record_it(tmp_path):
     with pytest.raises(ConfigError, match="plan_hint_fresh=true makes the planner choose its goals afresh"):
         EgocentricModelConfig(plan_hint=True, plan_hint_source="frontier-goal", plan_hint_fresh=True).validate()
@@ -363,7 +421,8 @@ def test_a_fresh_hint_needs_a_step_to_be_shown_from_and_policy_files_record_it(t
     train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path / "fresh",
           env_factory=lambda world, batch_size: fresh_env(world, batch_size))
     played = CheckpointPolicy(str(tmp_path / "fresh" / "policy.pt"), seed=0)
-    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True}
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True,
+                                   "goal_hint_frontier_only": False}
     config = load_config("piloc", ["eval.scenarios=3", "eval.max_steps=20"])
     assert make_env(config, 2, world=WORLD, maps=MAPS, **env_options(played)).goal_hint.fresh
     from types import SimpleNamespace
@@ -386,7 +445,8 @@ def test_a_late_hint_policy_file_tells_the_evaluator_from_which_step_to_show_it(
     train(tiny_config(network=net, total_env_steps=4 * 8 * 2), WORLD, tmp_path, env_factory=late_env)
     played = CheckpointPolicy(str(tmp_path / "policy.pt"), seed=0)
     assert played.reads_goal_hint and played.goal_hint_from == SHOWN_FROM
-    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": False}
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": False,
+                                   "goal_hint_frontier_only": False}
     assert env_options(FrontierBaseline()) == {}
     assert env_options(played, FrontierBaseline()) == env_options(played)
     from types import SimpleNamespace

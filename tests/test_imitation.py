@@ -334,10 +334,36 @@ def test_a_late_head_run_resumes_bit_identically_and_its_file_plays(tmp_path):
     for name, weights in straight["model"].items():
         assert torch.equal(weights, resumed["model"][name]), name
     played = CheckpointPolicy(str(next(tmp_path.rglob("policy.pt"))), seed=0)
-    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True}
+    assert env_options(played) == {"goal_hint": True, "goal_hint_from": SHOWN_FROM, "goal_hint_fresh": True,
+                                   "goal_hint_frontier_only": False}
     env = fresh_env(WORLD, 2)
     observation = env.reset(seed=1)
     for _ in range(2 * SHOWN_FROM):
         actions = played.act(observation, env)
         assert actions.shape == (2, WORLD.n_agents) and bool(((actions >= 0) & (actions < 4)).all())
         observation, *_ = env.step(actions)
+
+
+def test_with_a_frontier_only_hint_the_late_head_plays_exactly_the_labelled_samples():
+    """model=egocentric-lean-frontier-head: imitation labels every sample its late head plays, so with
+    imitation_replaces_ppo PPO trains none of them; agents walking to a stale cell stay with the early play."""
+    from test_goal_hint import SHOWN_FROM
+
+    from piloc.train.egocentric import EgocentricActorCritic
+
+    config = load_config("piloc", ["model=egocentric-lean-frontier-head",
+                                   f"train.network.egocentric.plan_hint_from={SHOWN_FROM}"])
+    env = make_env(config, 16, autoreset=False)
+    observation = env.reset(seed=5)
+    model = EgocentricActorCritic(observation["pheromone"].shape[-1], 10.0, train_config(config).network)
+    late_head = stale = 0
+    for t in range(env.sim.config.max_steps):
+        inputs = model.prepare(observation["grid"], observation["pheromone"], goal_hint=observation["goal_hint"])
+        played_late = inputs["hint_shown"][..., 0] > 0                                    # [B, U]
+        labelled = teacher_labels(env, SHOWN_FROM) != NO_LABEL
+        assert torch.equal(played_late, labelled), t
+        running = (env.sim.step_count == t)[:, None]
+        late_head += int((running & played_late).sum())
+        stale += int((running & (env.goal_hint.planner.goals()[..., 0] >= 0) & ~played_late & (t >= SHOWN_FROM)).sum())
+        observation, *_ = env.step(env.goal_hint.moves)
+    assert late_head > 500 and stale > 0, (late_head, stale)

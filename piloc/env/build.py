@@ -79,7 +79,8 @@ def require_installed(config: DictConfig, kind: str, name: str, where: str) -> N
 def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autoreset: bool = True,
              fallback: str | None = None, maps=None, world: WorldConfig | None = None, threads: int | None = None,
              backend: str | None = None, goal_hint: bool | None = None,
-             goal_hint_from: int | None = None, goal_hint_fresh: bool | None = None) -> PilocEnv:
+             goal_hint_from: int | None = None, goal_hint_fresh: bool | None = None,
+             goal_hint_frontier_only: bool | None = None) -> PilocEnv:
     """The one way to build a :class:`PilocEnv`: an experiment config's world, maps and plugins.
 
     Args:
@@ -105,6 +106,10 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
         goal_hint_fresh: choose the hint's goals afresh when it is first
             shown (``GoalHint``'s ``fresh``); default (None): the config's
             model's ``plan_hint_fresh``. The evaluator passes the policy's own.
+        goal_hint_frontier_only: show the hint only where its goal is a
+            frontier (``GoalHint``'s ``frontier_only``); default (None): the
+            config's model's ``plan_hint_frontier_only``. The evaluator passes
+            the policy's own.
     """
     plugin_manager.require_healthy()
     world = world.validate() if world is not None else world_config(config)
@@ -145,10 +150,12 @@ def make_env(config: DictConfig, batch_size: int, split: str = "train", *, autor
     observers = [observer for _, found in plugin_manager.call_each("piloc_observers", context=context)
                  for observer in (found or [])]
     return PilocEnv(sim, comm=comm, reward=reward, planner=planner, observers=observers, autoreset=autoreset,
-                    plugin_names=names_by_role, goal_hint=_goal_hint(config, sim, goal_hint, goal_hint_from, goal_hint_fresh))
+                    plugin_names=names_by_role, goal_hint=_goal_hint(config, sim, goal_hint, goal_hint_from, goal_hint_fresh,
+                                         goal_hint_frontier_only))
 
 
-def _goal_hint(config, sim, wanted: bool | None, shown_from: int | None, fresh: bool | None):
+def _goal_hint(config, sim, wanted: bool | None, shown_from: int | None, fresh: bool | None,
+               frontier_only: bool | None):
     """A :class:`~piloc.env.goal_hint.GoalHint` when wanted (by default: when the config's model reads it), else None."""
     if wanted is False:
         return None
@@ -163,7 +170,9 @@ def _goal_hint(config, sim, wanted: bool | None, shown_from: int | None, fresh: 
         shown_from = OmegaConf.select(config, "train.network.egocentric.plan_hint_from", default=0)
     if fresh is None:
         fresh = OmegaConf.select(config, "train.network.egocentric.plan_hint_fresh", default=False)
+    if frontier_only is None:
+        frontier_only = OmegaConf.select(config, "train.network.egocentric.plan_hint_frontier_only", default=False)
     try:
-        return GoalHint(sim, shown_from=shown_from, fresh=bool(fresh))
+        return GoalHint(sim, shown_from=shown_from, fresh=bool(fresh), frontier_only=bool(frontier_only))
     except ValueError as error:
         raise ConfigError(f"goal_hint_from / train.network.egocentric.plan_hint_from: {error}") from error

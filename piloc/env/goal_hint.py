@@ -31,6 +31,12 @@ them as the ``late-frontier`` fallback does at its ``after``: nearest
 unclaimed frontier from where the agent stands then, not a goal picked
 early in the episode from where the policy had walked it. From that step
 on its moves are that fallback's, step for step.
+
+With ``frontier_only`` (the model option ``plan_hint_frontier_only``) the
+hint is shown only to agents whose goal is a frontier, the agents that
+fallback takes over; an agent whose planner walks to its stalest cell
+(no reachable frontier left on its map) sees all zeros, as before
+``shown_from``, and plays on its own.
 """
 
 from __future__ import annotations
@@ -52,19 +58,26 @@ class GoalHint:
         fresh: forget the planner's goals up to and including step
             ``shown_from`` (needs ``shown_from`` above 0), so the goals of
             the shown hint are chosen when it is first shown.
+        frontier_only: show the hint only where the planner's goal is a
+            frontier (needs ``shown_from`` above 0); where it walks to a
+            stale cell the hint stays all zeros.
         options: :class:`~piloc.eval.frontier.FrontierPolicy`'s (claim range and
             radius, goal_done); the baseline's defaults when absent.
     """
 
-    def __init__(self, sim, shown_from: int = 0, fresh: bool = False, **options):
+    def __init__(self, sim, shown_from: int = 0, fresh: bool = False, frontier_only: bool = False, **options):
         if isinstance(shown_from, bool) or int(shown_from) != shown_from or shown_from < 0:
             raise ValueError(f"the goal hint's shown_from must be an episode step, an integer >= 0; got {shown_from!r}")
         if fresh and not shown_from:
             raise ValueError("a fresh goal hint chooses its goals when it is first shown, so it needs shown_from "
                              f"above 0; got shown_from={shown_from}")
+        if frontier_only and not shown_from:
+            raise ValueError("a frontier-only goal hint is shown late in an episode where its goal is a frontier, "
+                             f"so it needs shown_from above 0; got shown_from={shown_from}")
         self.sim = sim
         self.shown_from = int(shown_from)
         self.fresh = bool(fresh)
+        self.frontier_only = bool(frontier_only)
         self.planner = FrontierPolicy(sim, **options)
         B, U = sim.batch_size, sim.config.n_agents
         self.hint = torch.zeros(B, U, N_MOVES, dtype=torch.float32, device=sim.device)
@@ -89,7 +102,10 @@ class GoalHint:
             if bool(early.any()):
                 self.planner.reset(early.to(torch.uint8))
         self.moves.copy_(self.planner.act().to(torch.int64))                 # [B, U]
-        shown = self.planner.goals()[..., 0] >= 0                            # [B, U]
+        if self.frontier_only:
+            shown = self.planner.frontier_goals().to(self.hint.device)       # [B, U]
+        else:
+            shown = self.planner.goals()[..., 0] >= 0                        # [B, U]
         if self.shown_from:
             shown &= (self.sim.step_count.to(shown.device) >= self.shown_from)[:, None]
         self.hint.zero_()

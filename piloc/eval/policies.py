@@ -141,6 +141,8 @@ class CheckpointPolicy:
         self.goal_hint_from = int(getattr(model, "hint_from", 0))
         #: Whether its goals are chosen afresh when the hint is first shown (plan_hint_fresh).
         self.goal_hint_fresh = bool(getattr(model, "hint_fresh", False))
+        #: Whether the hint is shown only where its goal is a frontier (plan_hint_frontier_only).
+        self.goal_hint_frontier_only = bool(getattr(model, "hint_frontier_only", False))
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):
@@ -176,7 +178,13 @@ def env_options(*policies) -> dict:
         raise ValueError("some of the policies read a goal hint whose goals are chosen when it is first shown "
                          "(plan_hint_fresh) and some one whose goals are held from the start; one environment "
                          "plans it one way, so play them separately")
-    return {"goal_hint": True, "goal_hint_from": shown_from.pop(), "goal_hint_fresh": fresh.pop()}
+    frontier_only = {bool(getattr(policy, "goal_hint_frontier_only", False)) for policy in hinted}
+    if len(frontier_only) > 1:
+        raise ValueError("some of the policies read a goal hint shown only where its goal is a frontier "
+                         "(plan_hint_frontier_only) and some one shown wherever it has a goal; one environment "
+                         "shows it one way, so play them separately")
+    return {"goal_hint": True, "goal_hint_from": shown_from.pop(), "goal_hint_fresh": fresh.pop(),
+            "goal_hint_frontier_only": frontier_only.pop()}
 
 
 def sample_draws(env, seed: int) -> torch.Tensor:

@@ -113,6 +113,14 @@ class EgocentricModelConfig:
     #: what trains the late play (train.imitation_weight) never reaches the layers
     #: of the early play (model=egocentric-lean-goal-head).
     plan_hint_late_head: bool = False
+    #: With plan_hint_from above 0: show the planner's move only to agents whose
+    #: goal is a frontier, exactly the agents the late-frontier fallback takes
+    #: over. An agent whose planner walks to its stalest cell (its map has no
+    #: reachable frontier left) reads the own-map hint and plays on its own, as
+    #: under that fallback, where the policy's search of the seen map beats the
+    #: walk to the stalest cell (model=egocentric-lean-frontier-head). False shows
+    #: every agent with a goal the planner's move.
+    plan_hint_frontier_only: bool = False
     #: Add a frontier channel to each of the actor's views: 1 on the local view's
     #: known-free cells with an unknown on-grid 4-neighbour, and on the coarse view's
     #: blocks holding such a cell (piloc.train.view_kernels). The coarse view's means
@@ -137,6 +145,10 @@ class EgocentricModelConfig:
                               f"hint, so it needs plan_hint_from above 0 (got {self.plan_hint_from}) and a "
                               f"plan_hint_bias above 0 (got {self.plan_hint_bias}); "
                               "model=egocentric-lean-goal-switch sets all three")
+        if self.plan_hint_frontier_only and not self.plan_hint_from:
+            raise ConfigError("train.network.egocentric.plan_hint_frontier_only=true shows the planner's move late in "
+                              "an episode only where its goal is a frontier, so it needs plan_hint_from above 0 "
+                              "(model=egocentric-lean-frontier-head sets 75)")
         if self.plan_hint_late_head and not self.plan_hint_flag:
             raise ConfigError("train.network.egocentric.plan_hint_late_head=true gives the samples shown the planner's "
                               "move their own output layer, so it needs plan_hint_flag=true "

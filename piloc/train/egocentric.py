@@ -228,6 +228,8 @@ class EgocentricActorCritic(nn.Module):
         self.hint_from = int(ego.plan_hint_from) if self.hint_source == "frontier-goal" else 0
         #: Whether the goal hint's goals are chosen afresh when it is first shown (plan_hint_fresh).
         self.hint_fresh = bool(ego.plan_hint_fresh)  # validate() has checked it comes with plan_hint_from
+        #: Whether the goal hint is shown only where its goal is a frontier (plan_hint_frontier_only).
+        self.hint_frontier_only = bool(ego.plan_hint_frontier_only)
         #: Whether the actor also reads which kind of hint it has (plan_hint_flag).
         self.hint_flag = bool(ego.plan_hint_flag)
         hint_inputs = planning.N_MOVES if self.uses_hint else 0
