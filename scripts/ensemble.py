@@ -29,6 +29,7 @@ docs/how-to/train.md ("Three files averaged", "A sharper sample") reports what i
 import argparse
 import os
 from collections import Counter
+from types import SimpleNamespace
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
@@ -37,7 +38,13 @@ import torch  # noqa: E402
 from piloc.config import load_config  # noqa: E402
 from piloc.eval.config import eval_config  # noqa: E402
 from piloc.eval.paired import sign_test  # noqa: E402
-from piloc.eval.policies import CheckpointPolicy, FrontierBaseline, sample_draws  # noqa: E402
+from piloc.eval.policies import (  # noqa: E402
+    CheckpointPolicy,
+    FrontierBaseline,
+    env_options,
+    goal_hint_settings,
+    sample_draws,
+)
 from piloc.eval.runner import evaluate  # noqa: E402
 from piloc.train.policy import inverse_cdf_sample, load_model  # noqa: E402
 
@@ -79,27 +86,17 @@ class AveragedPolicy:
                     weight += float(hint_offset)
         self.deterministic = bool(deterministic)
         self.seed = int(seed) & 0xFFFF
-        # The evaluator builds the env with the Frontier goal hint when a file reads it.
-        self.reads_goal_hint = any(getattr(model, "hint_source", None) == "frontier-goal" for model in self.models)
-        shown_from = {int(getattr(model, "hint_from", 0)) for model in self.models
-                      if getattr(model, "hint_source", None) == "frontier-goal"}
-        if len(shown_from) > 1:
-            raise ValueError(f"the files read the goal hint from different steps ({sorted(shown_from)}, plan_hint_from); "
-                             "one environment can show it from one step only")
-        self.goal_hint_from = shown_from.pop() if shown_from else None
-        fresh = {bool(getattr(model, "hint_fresh", False)) for model in self.models
-                 if getattr(model, "hint_source", None) == "frontier-goal"}
-        if len(fresh) > 1:
-            raise ValueError("some files plan the goal hint's goals afresh when it is first shown (plan_hint_fresh) "
-                             "and some hold them from the start; one environment can plan it one way only")
-        self.goal_hint_fresh = fresh.pop() if fresh else False
-        frontier_only = {bool(getattr(model, "hint_frontier_only", False)) for model in self.models
-                         if getattr(model, "hint_source", None) == "frontier-goal"}
-        if len(frontier_only) > 1:
-            raise ValueError("some files show the goal hint only where its goal is a frontier "
-                             "(plan_hint_frontier_only) and some wherever it has a goal; one environment can show "
-                             "it one way only")
-        self.goal_hint_frontier_only = frontier_only.pop() if frontier_only else False
+        # The evaluator builds the env with the Frontier goal hint when a file reads it, planned and
+        # shown as the files were trained; files that disagree on how cannot share one env.
+        settings = [SimpleNamespace(**goal_hint_settings(model)) for model in self.models]
+        try:
+            shared = env_options(*settings)
+        except ValueError as error:
+            raise ValueError(f"the files cannot be averaged in one environment: {error}") from None
+        self.reads_goal_hint = bool(shared)
+        self.goal_hint_from = shared.get("goal_hint_from")
+        self.goal_hint_fresh = shared.get("goal_hint_fresh", False)
+        self.goal_hint_frontier_only = shared.get("goal_hint_frontier_only", False)
         self.name = "averaged" if len(paths) > 1 else str(paths[0])
 
     def reset(self, env, mask: torch.Tensor) -> None:

@@ -133,16 +133,17 @@ class CheckpointPolicy:
         self.loaded = load_checkpoint(self.path, device)
         self.seed = int(seed) & 0xFFFF
         self._takes_draws = "draws" in inspect.signature(self.loaded.act).parameters
-        #: The network reads observation["goal_hint"] (plan_hint_source=frontier-goal): the
-        #: evaluator then builds its environment with the Frontier goal hint.
-        model = getattr(self.loaded, "model", None)
-        self.reads_goal_hint = getattr(model, "hint_source", None) == "frontier-goal"
-        #: The first episode step whose goal hint the network was trained to see (plan_hint_from).
-        self.goal_hint_from = int(getattr(model, "hint_from", 0))
-        #: Whether its goals are chosen afresh when the hint is first shown (plan_hint_fresh).
-        self.goal_hint_fresh = bool(getattr(model, "hint_fresh", False))
+        # How the network was trained to see observation["goal_hint"]; the evaluator builds
+        # its environment to match (env_options).
+        hint = goal_hint_settings(getattr(self.loaded, "model", None))
+        #: The network reads the Frontier goal hint (plan_hint_source=frontier-goal).
+        self.reads_goal_hint = hint["reads_goal_hint"]
+        #: The first episode step whose goal hint it was trained to see (plan_hint_from).
+        self.goal_hint_from = hint["goal_hint_from"]
+        #: Whether the hint's goals are chosen afresh when it is first shown (plan_hint_fresh).
+        self.goal_hint_fresh = hint["goal_hint_fresh"]
         #: Whether the hint is shown only where its goal is a frontier (plan_hint_frontier_only).
-        self.goal_hint_frontier_only = bool(getattr(model, "hint_frontier_only", False))
+        self.goal_hint_frontier_only = hint["goal_hint_frontier_only"]
 
     def reset(self, env, mask: torch.Tensor) -> None:
         if hasattr(self.loaded, "reset"):
@@ -155,36 +156,62 @@ class CheckpointPolicy:
             return self.loaded.act(observation, deterministic=False, draws=sample_draws(env, self.seed))
 
 
+def goal_hint_settings(model) -> dict:
+    """How a trained network reads the Frontier goal hint, as the policy attributes :func:`env_options` reads.
+
+    Returns:
+        ``reads_goal_hint`` (``plan_hint_source=frontier-goal``), ``goal_hint_from``
+        (the first episode step it was trained to see it, ``plan_hint_from``),
+        ``goal_hint_fresh`` (its goals chosen when first shown, ``plan_hint_fresh``)
+        and ``goal_hint_frontier_only`` (shown only where its goal is a frontier,
+        ``plan_hint_frontier_only``); the defaults for a network without them.
+    """
+    return {
+        "reads_goal_hint": getattr(model, "hint_source", None) == "frontier-goal",
+        "goal_hint_from": int(getattr(model, "hint_from", 0)),
+        "goal_hint_fresh": bool(getattr(model, "hint_fresh", False)),
+        "goal_hint_frontier_only": bool(getattr(model, "hint_frontier_only", False)),
+    }
+
+
+#: The goal-hint settings policies sharing one environment must agree on: the
+#: make_env option, the policy attribute holding it, its value for a policy
+#: without it, and how a disagreement reads.
+_GOAL_HINT_SETTINGS = (
+    ("goal_hint_from", "goal_hint_from", None,
+     "the policies read the goal hint from different steps ({values}, plan_hint_from); one environment shows it "
+     "from one step only"),
+    ("goal_hint_fresh", "goal_hint_fresh", False,
+     "some of the policies read a goal hint whose goals are chosen when it is first shown (plan_hint_fresh) and "
+     "some one whose goals are held from the start; one environment plans it one way"),
+    ("goal_hint_frontier_only", "goal_hint_frontier_only", False,
+     "some of the policies read a goal hint shown only where its goal is a frontier (plan_hint_frontier_only) and "
+     "some one shown wherever it has a goal; one environment shows it one way"),
+)
+
+
 def env_options(*policies) -> dict:
     """The :func:`piloc.env.build.make_env` options an environment needs to play ``policies``.
 
     A network that reads the Frontier goal hint (``plan_hint_source=frontier-goal``)
-    gets it whatever the experiment's model, shown from the step it was
-    trained with (``plan_hint_from``); other policies need nothing. Policies
-    that share one environment must agree on that step.
+    gets it whatever the experiment's model, planned and shown as it was
+    trained (``plan_hint_from``, ``plan_hint_fresh``, ``plan_hint_frontier_only``);
+    other policies need nothing. Policies that share one environment must
+    agree on each of those settings.
 
     Raises:
-        ValueError: when the policies read the hint from different steps.
+        ValueError: when the policies disagree on one of them.
     """
     hinted = [policy for policy in policies if getattr(policy, "reads_goal_hint", False)]
     if not hinted:
         return {}
-    shown_from = {getattr(policy, "goal_hint_from", None) for policy in hinted}
-    if len(shown_from) > 1:
-        raise ValueError(f"the policies read the goal hint from different steps ({sorted(shown_from, key=str)}, "
-                         "plan_hint_from); one environment shows it from one step only, so play them separately")
-    fresh = {bool(getattr(policy, "goal_hint_fresh", False)) for policy in hinted}
-    if len(fresh) > 1:
-        raise ValueError("some of the policies read a goal hint whose goals are chosen when it is first shown "
-                         "(plan_hint_fresh) and some one whose goals are held from the start; one environment "
-                         "plans it one way, so play them separately")
-    frontier_only = {bool(getattr(policy, "goal_hint_frontier_only", False)) for policy in hinted}
-    if len(frontier_only) > 1:
-        raise ValueError("some of the policies read a goal hint shown only where its goal is a frontier "
-                         "(plan_hint_frontier_only) and some one shown wherever it has a goal; one environment "
-                         "shows it one way, so play them separately")
-    return {"goal_hint": True, "goal_hint_from": shown_from.pop(), "goal_hint_fresh": fresh.pop(),
-            "goal_hint_frontier_only": frontier_only.pop()}
+    options = {"goal_hint": True}
+    for option, attribute, default, disagreement in _GOAL_HINT_SETTINGS:
+        values = {getattr(policy, attribute, default) for policy in hinted}
+        if len(values) > 1:
+            raise ValueError(disagreement.format(values=sorted(values, key=str)) + ", so play them separately")
+        options[option] = values.pop()
+    return options
 
 
 def sample_draws(env, seed: int) -> torch.Tensor:
