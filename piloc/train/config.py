@@ -23,6 +23,8 @@ ALGOS = ("mappo", "qmix", "masac")
 TARGET_UPDATES = ("polyak", "hard")
 #: What ``train.imitation_teaches`` lets the imitation term train.
 IMITATION_TEACHES = ("policy", "hint-weight")
+#: What ``train.trainable`` lets a run train (piloc.train.warm_start).
+TRAINABLE = ("all", "late-head")
 
 
 @dataclass
@@ -418,6 +420,19 @@ class TrainConfig:
     #: network.egocentric.plan_hint_late_head each part also has its own output layer.
     imitation_replaces_ppo: bool = False
 
+    # ------------------------------------------------------------ a second stage (piloc.train.warm_start)
+    #: A policy file (a shipped NAME.pt, or a run's policy.pt, policy-best.pt or
+    #: checkpoint.pt) whose weights the network starts from instead of a fresh
+    #: initialisation; "" starts fresh. The network may add the late-head options
+    #: (plan_hint_flag, plan_hint_late_head) to the file's: their weights start from
+    #: the file's early ones, so the run first plays as the file did. MAPPO only.
+    init_from: str = ""
+    #: What the run trains: "all"; or "late-head", only the late head (out_late and
+    #: goal_hint_weight of network.egocentric.plan_hint_late_head), every other weight
+    #: frozen, so with the imitation term it teaches an init_from file's play late
+    #: Frontier's moves without touching its early play.
+    trainable: str = field(default="all", metadata=allowed(choices=TRAINABLE))
+
     # ------------------------------------------------------------ network
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
@@ -482,6 +497,18 @@ class TrainConfig:
         if self.algo != "mappo" and self.failure_replay:
             raise ConfigError(f"train.failure_replay={self.failure_replay} is for algo=mappo; algo={self.algo} "
                               "draws its episodes uniformly (set train.failure_replay=0)")
+        if self.algo != "mappo" and (self.init_from or self.trainable != "all"):
+            raise ConfigError(f"train.init_from and train.trainable are for algo=mappo; algo={self.algo} starts "
+                              "fresh and trains everything (set train.init_from='' and train.trainable=all)")
+        if self.trainable == "late-head" and not (self.network.model == "egocentric"
+                                                   and self.network.egocentric.plan_hint_late_head):
+            raise ConfigError("train.trainable=late-head trains only the late head, but the network has none: "
+                              "use a model with train.network.egocentric.plan_hint_late_head=true "
+                              "(model=egocentric-lean-frontier-head or egocentric-lean-goal-head)")
+        if self.trainable == "late-head" and not self.init_from:
+            raise ConfigError("train.trainable=late-head freezes every weight but the late head's, so it needs "
+                              "train.init_from=FILE to freeze a trained play (a default-model policy file); "
+                              "without it the early play would stay as initialised")
         if self.algo != "mappo" and self.imitation_weight:
             raise ConfigError(f"train.imitation_weight={self.imitation_weight} is for algo=mappo; algo={self.algo} "
                               "has no imitation term (set train.imitation_weight=0)")

@@ -81,6 +81,7 @@ from piloc.train.models import build_model, model_info
 from piloc.train.optim import adam, clip_grad_norm
 from piloc.train.policy import policy_file
 from piloc.train.validation import ModelPolicy, Validator
+from piloc.train.warm_start import freeze_all_but_late_head, init_from_file
 
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
@@ -648,6 +649,14 @@ def _train(cfg: TrainConfig, world: WorldConfig, run_dir: Path, resume: bool, en
     B, U = env.batch_size, env.n_agents
     model = build_model(cfg.network, obs, world.pheromone_max).to(device)
     checkpoint = load_verified(checkpoint_path, ("checkpoint",)) if resume else None
+    if checkpoint is None and cfg.init_from:
+        # A second stage: start from a trained file's weights (a resume has its own).
+        started = init_from_file(model, cfg.init_from)
+        print(f"train.init_from={cfg.init_from}: " + ", ".join(f"{len(names)} {kind}"
+                                                               for kind, names in started.items()), flush=True)
+    if cfg.trainable == "late-head":
+        # Frozen weights get no gradient, so Adam leaves them where init_from put them.
+        freeze_all_but_late_head(model)
     precision = resolve_precision(cfg.precision, device.type)
     if checkpoint is not None and cfg.precision == "auto":
         # Resume exactly: keep the arithmetic the run started with, wherever it resumes.
