@@ -63,6 +63,13 @@ def test_a_shipped_policy_knows_how_long_it_was_trained():
     assert shipped.describe_training([POLICY_DIR / "piloc.pt"]).endswith(" min")
 
 
+def test_a_second_stage_says_which_file_it_started_from():
+    # Its own run's minutes leave out the first stage's, so the table cell names the first stage.
+    assert shipped.first_stage(POLICY_DIR / "piloc-plus-late-head.pt") == "piloc/policies/piloc.pt"
+    assert shipped.describe_training([POLICY_DIR / "piloc-plus-late-head.pt"]).endswith(" min after piloc.pt")
+    assert shipped.first_stage(POLICY_DIR / "piloc.pt") == ""
+
+
 def test_the_ablation_and_scalability_policies_were_trained_in_their_own_worlds():
     for variant, stems in shipped.ABLATION.items():
         for stem in stems:

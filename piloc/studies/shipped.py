@@ -84,11 +84,31 @@ def training_record(policy_path) -> dict | None:
     return None
 
 
+def first_stage(policy_path) -> str:
+    """The ``train.init_from`` a policy file's run started from ("" for a run from scratch, or when unknown).
+
+    Read from ``STEM.yaml`` beside a shipped policy, or ``config.yaml`` in a run folder.
+    """
+    from omegaconf import OmegaConf
+
+    path = Path(policy_path)
+    for config in (path.with_name(f"{path.stem}.yaml"), path.with_name("config.yaml")):
+        if config.is_file():
+            return str(OmegaConf.select(OmegaConf.load(config), "train.init_from", default="") or "")
+    return ""
+
+
 def describe_training(paths) -> str:
-    """A table cell for the training budget of one or more policy files: ``"2.79M steps, 25 min"`` each."""
+    """A table cell for the training budget of one or more policy files: ``"2.79M steps, 25 min"`` each.
+
+    A file whose run started from another file's weights (``train.init_from``,
+    a second stage) says so, ``"0.16M steps, 2 min after piloc.pt"``: its own
+    run's budget leaves out the first stage's.
+    """
     cells = []
     for path in paths:
         record = training_record(path)
-        cells.append("unknown" if record is None
-                     else f"{record['agent_steps'] / 1e6:.2f}M steps, {record['minutes']:.0f} min")
+        cell = "unknown" if record is None else f"{record['agent_steps'] / 1e6:.2f}M steps, {record['minutes']:.0f} min"
+        start = first_stage(path)
+        cells.append(f"{cell} after {Path(start).name}" if start else cell)
     return "; ".join(cells) if cells else "—"
