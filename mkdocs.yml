@@ -130,6 +130,7 @@ nav:
           - piloc.train.validation: reference/api/train-validation.md
           - piloc.train.failure_replay: reference/api/train-failure_replay.md
           - piloc.train.imitation: reference/api/train-imitation.md
+          - piloc.train.warm_start: reference/api/train-warm_start.md
           - piloc.train.policy: reference/api/train-policy.md
           - piloc.train.checkpoints: reference/api/train-checkpoints.md
           - piloc.train.loop: reference/api/train-loop.md
