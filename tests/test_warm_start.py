@@ -10,9 +10,9 @@ from test_imitation import LATE_HEAD, head_net, shown_inputs
 from test_train import tiny_config
 
 from piloc.config import ConfigError, load_config, train_config
-from piloc.train.checkpoints import load_verified
+from piloc.train.checkpoints import load_verified, save_verified
 from piloc.train.mappo import train
-from piloc.train.policy import export_policy, load_model
+from piloc.train.policy import export_policy, load_model, policy_file
 from piloc.train.warm_start import init_from_file
 
 #: The default model's kind of actor, small: the own-map hint as a learned logit bias, no flag, no late head.
@@ -70,9 +70,6 @@ def test_a_file_of_another_shape_or_no_file_is_refused_with_the_weight_named(fir
     # A file with a late head cannot start a network without one: its late head would have nowhere to go.
     head_file = tmp_path / "head.pt"
     late, *_ = shown_inputs(head_net())
-    from piloc.train.checkpoints import save_verified
-    from piloc.train.policy import policy_file
-
     save_verified(policy_file(late, {"config": "a late-head network"}), head_file, "policy")
     plain, *_ = shown_inputs(replace(head_net(), egocentric=replace(head_net().egocentric, plan_hint_late_head=False)))
     with pytest.raises(ValueError, match="has no place for the file's actor.out_late"):

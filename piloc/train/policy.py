@@ -35,18 +35,30 @@ def policy_file(model: nn.Module, network_info: dict, actor_only: bool = False) 
     return {"network": network_info, "model": weights, "parts": ["actor"] if actor_only else ["actor", "critic"]}
 
 
+def read_policy_file(path, map_location: str = "cpu") -> dict:
+    """The verified contents of a ``policy.pt`` or ``checkpoint.pt`` file: its ``network`` record and ``model`` weights.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        DamagedFileError: a damaged file, or one that is not a policy or checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no policy file at {path} (no such file); a run folder holds policy.pt and "
+                                "checkpoint.pt")
+    saved = load_verified(path, map_location=map_location)
+    if "network" not in saved or "model" not in saved:
+        raise DamagedFileError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
+    return saved
+
+
 def load_model(path, map_location: str = "cpu", device: str = "cpu") -> nn.Module:
     """The actor-critic (:mod:`piloc.train.models`) saved in a ``policy.pt`` or ``checkpoint.pt`` file, in eval mode.
 
     ``device`` ("cpu" or "cuda", :mod:`piloc.train.device`) is where the model computes.
     """
     target = torch_device(device, "eval.device")
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no policy file at {path}; a run folder holds policy.pt and checkpoint.pt")
-    saved = load_verified(path, map_location=map_location)
-    if "network" not in saved or "model" not in saved:
-        raise DamagedFileError(f"{path} is not a piloc policy or checkpoint file (no 'network' and 'model' entries)")
+    saved = read_policy_file(path, map_location)
     model = model_from_info(saved["network"])
     if saved.get("parts", ["actor", "critic"]) == ["actor"]:
         missing, unexpected = model.load_state_dict(saved["model"], strict=False)

@@ -37,7 +37,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from piloc.train.checkpoints import DamagedFileError, load_verified
+from piloc.train.checkpoints import DamagedFileError
+from piloc.train.policy import read_policy_file
 
 #: Weights a late-head network adds, and the file's weight each starts from.
 STARTS_FROM = {
@@ -63,18 +64,15 @@ def init_from_file(model: nn.Module, path) -> dict[str, list[str]]:
         file).
     Raises:
         FileNotFoundError: no file at ``path``.
+        DamagedFileError: a damaged file, or not a policy or checkpoint.
         ValueError: a weight the network has and the file has in another
             shape, or a file weight the network has no place for.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"train.init_from={path}: no such file; give a policy file (a shipped NAME.pt, "
-                                "or a run's policy.pt, policy-best.pt or checkpoint.pt)")
-    saved = load_verified(path)
-    if "model" not in saved or "network" not in saved:
-        raise DamagedFileError(f"train.init_from={path} is not a piloc policy or checkpoint file "
-                               "(no 'network' and 'model' entries)")
-    source = saved["model"]
+    try:
+        source = read_policy_file(path)["model"]
+    except (FileNotFoundError, DamagedFileError) as error:
+        raise type(error)(f"train.init_from={path}: {error}") from error
     target = model.state_dict()
     unplaced = sorted(set(source) - set(target))
     if unplaced:
@@ -110,24 +108,18 @@ def _widens(old: torch.Tensor, new: torch.Tensor) -> bool:
     return old.dim() == new.dim() == 2 and old.shape[0] == new.shape[0] and old.shape[1] < new.shape[1]
 
 
-def late_head_parameters(model: nn.Module) -> list[nn.Parameter]:
-    """The late head's parameters (``out_late``, ``goal_hint_weight``); a ValueError when the actor has none."""
-    actor = model.actor
-    parameters = actor.late_head_parameters() if hasattr(actor, "late_head_parameters") else []
-    if not parameters:
-        raise ValueError("train.trainable=late-head trains only the late head, but this network has none: use a "
-                         "model with train.network.egocentric.plan_hint_late_head=true "
-                         "(model=egocentric-lean-frontier-head or egocentric-lean-goal-head)")
-    return parameters
-
-
 def freeze_all_but_late_head(model: nn.Module) -> list[nn.Parameter]:
     """Turn off the gradients of every parameter but the late head's; returns the late head's.
 
     A frozen parameter gets no gradient, so the optimiser leaves it as it is
-    (Adam skips a parameter whose gradient is None).
+    (Adam skips a parameter whose gradient is None). ``TrainConfig.validate``
+    refuses ``trainable=late-head`` for a network without a late head; this
+    raises a ValueError for one all the same.
     """
-    keep = late_head_parameters(model)
+    actor = model.actor
+    keep = actor.late_head_parameters() if hasattr(actor, "late_head_parameters") else []
+    if not keep:
+        raise ValueError("this network has no late head (train.network.egocentric.plan_hint_late_head) to train")
     kept = {id(parameter) for parameter in keep}
     for parameter in model.parameters():
         parameter.requires_grad_(id(parameter) in kept)
